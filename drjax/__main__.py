@@ -1,0 +1,5 @@
+import sys
+
+from drjax.cli import main
+
+sys.exit(main())

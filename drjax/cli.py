@@ -1,0 +1,74 @@
+"""The `drjax` command line: parse, then call one library function.
+
+Each subcommand lives in `drjax.commands.<name>` with `configure(parser)` and `run(args) -> int`;
+its module imports nothing heavy at top level so that `drjax --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from drjax.errors import DrjaxError
+
+SUBCOMMANDS = {
+    "version": "print the drjax version and the JAX devices",
+    "prepare": "run a backbone over a data set and write TFDS shards",
+    "train": "train the depth-refinement network",
+    "eval": "evaluate backbone and refined depth on a prepared data set",
+    "kfold": "k-fold cross-validation: fine-tune and evaluate every fold",
+    "experiment": "the paper's experiments: ablation, quadratic error, shading, cross-calibration",
+    "infer": "refine depth for your own stereo pairs from a checkpoint",
+    "export": "serialise the inference function with jax.export",
+    "demo": "the main job: synthetic data, SGBM, training, evaluation and inference",
+    "bench": "speed benchmark of drjax against its PyTorch twin",
+}
+
+
+def _load(name: str):
+    try:
+        return importlib.import_module(f"drjax.commands.{name}")
+    except ModuleNotFoundError as err:
+        if err.name == f"drjax.commands.{name}":
+            return None
+        raise
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="drjax",
+        description="Depth refinement for stereo: better depth where it is worst, far away.",
+    )
+    parser.add_argument("--debug", action="store_true", help="show full tracebacks on errors")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, summary in SUBCOMMANDS.items():
+        module = _load(name)
+        if module is None:
+            continue
+        sub = subparsers.add_parser(name, help=summary, description=summary)
+        module.configure(sub)
+        sub.set_defaults(_module=module)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(args._module.run(args) or 0)
+    except (DrjaxError, ValueError, FileNotFoundError, PermissionError, IsADirectoryError) as err:
+        if args.debug:
+            raise
+        print(f"drjax {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"drjax {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""One module per `drjax` subcommand: `configure(parser)` and `run(args) -> int`."""

@@ -1,0 +1,113 @@
+"""The DR network end to end: backbone disparity and images in, refined depth out.
+
+Input normalisation (why it looks like this): a model trained on one camera must not break on
+another. Under a change of focal * baseline by a factor k the same scene keeps its disparities and
+images while every depth scales by k. So the network never sees metres: it sees
+- log depth minus its per-image mean over valid pixels (invariant to k),
+- disparity divided by a fixed pixel scale (the backbone's error is a disparity error, and the
+  relative depth error eps_d / d depends on disparity alone),
+- the left image and the right image warped by the backbone disparity, centred at 0,
+and predicts a unitless multiplicative residual, so refined depth = Z_a (1 + f) scales by k
+exactly. The additive ablation predicts metres, rescaled by the per-image depth scale so that it
+too is calibration-equivariant.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from drjax import geometry, losses, warp
+from drjax.models.unet import UNet
+
+EXTRA_INPUTS = ("disparity", "warp_valid", "photometric_error", "backbone_valid")
+
+
+def _per_image_mean(values: jax.Array, valid: jax.Array) -> jax.Array:
+    return losses.masked_mean(values, valid, axis=(-2, -1))[..., None, None]
+
+
+class DepthRefiner(nn.Module):
+    """Refines backbone depth. All array inputs are batched.
+
+    Attributes:
+      features: channel widths of the U-Net levels.
+      mode: "multiplicative" (paper) or "additive" (ablation).
+      extra_inputs: inputs beyond the paper's (Z_a, I_l, I_r^l), any of EXTRA_INPUTS.
+      disparity_scale: pixels that map the disparity input to about 1.
+      normalization: U-Net normalisation ("none", "group", "layer").
+    """
+
+    features: Sequence[int] = (32, 64, 128, 256)
+    mode: str = "multiplicative"
+    extra_inputs: Sequence[str] = ()
+    disparity_scale: float = 64.0
+    normalization: str = "none"
+
+    @nn.compact
+    def __call__(
+        self,
+        left: jax.Array,
+        right: jax.Array,
+        disparity_backbone: jax.Array,
+        focal: jax.Array,
+        baseline: jax.Array,
+        doffs: jax.Array | float = 0.0,
+        backbone_valid: jax.Array | None = None,
+    ) -> dict[str, jax.Array]:
+        """Args:
+          left, right: (B, H, W, 3) images scaled to [0, 1].
+          disparity_backbone: (B, H, W) backbone disparity, pixels (> 0 where usable).
+          focal: (B,) focal length, px. baseline: (B,) metres. doffs: (B,) or scalar, px.
+          backbone_valid: (B, H, W) 1 where the backbone trusted its match (needed only when
+            "backbone_valid" is in extra_inputs).
+
+        Returns:
+          dict with "depth" (B, H, W) refined depth in metres, "residual" (B, H, W) the network
+          output f, "depth_backbone" (B, H, W) Z_a in metres.
+        """
+        unknown = set(self.extra_inputs) - set(EXTRA_INPUTS)
+        if unknown:
+            raise ValueError(f"unknown extra_inputs {sorted(unknown)}; choose from {EXTRA_INPUTS}")
+        per_image = lambda v: jnp.asarray(v, jnp.float32).reshape(-1, 1, 1)  # noqa: E731
+        depth_backbone = geometry.disparity_to_depth(
+            disparity_backbone, focal=per_image(focal), baseline=per_image(baseline),
+            doffs=per_image(doffs),
+        )
+        usable = depth_backbone > 0
+        log_depth = jnp.log(jnp.where(usable, depth_backbone, 1.0))
+        log_centre = _per_image_mean(log_depth, usable)
+        warped, warp_valid = warp.warp_right_to_left(right, disparity_backbone)
+
+        channels = [
+            left - 0.5,
+            warped - 0.5,
+            jnp.where(usable, log_depth - log_centre, 0.0)[..., None],
+        ]
+        if "disparity" in self.extra_inputs:
+            channels.append((disparity_backbone / self.disparity_scale)[..., None])
+        if "warp_valid" in self.extra_inputs:
+            channels.append(warp_valid[..., None])
+        if "photometric_error" in self.extra_inputs:
+            channels.append(jnp.mean(jnp.abs(left - warped), axis=-1, keepdims=True))
+        if "backbone_valid" in self.extra_inputs:
+            if backbone_valid is None:
+                raise ValueError("extra input 'backbone_valid' needs the backbone_valid array")
+            channels.append(jnp.asarray(backbone_valid, jnp.float32)[..., None])
+        x = jnp.concatenate(channels, axis=-1)
+
+        height, width = x.shape[1:3]
+        multiple = 2 ** (len(self.features) - 1)
+        pad_h, pad_w = -height % multiple, -width % multiple
+        x = jnp.pad(x, ((0, 0), (0, pad_h), (0, pad_w), (0, 0)), mode="edge")
+        out = UNet(self.features, 1, self.normalization)(x)[:, :height, :width, 0]
+
+        if self.mode == "additive":
+            # Metres, in units of the image's typical depth, so calibration scales it too.
+            out = out * jnp.exp(log_centre)
+        residual = jnp.where(usable, out, 0.0)
+        depth = losses.refine_depth(depth_backbone, residual, mode=self.mode)
+        return {"depth": depth, "residual": residual, "depth_backbone": depth_backbone}
