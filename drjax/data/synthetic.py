@@ -1,0 +1,441 @@
+"""A procedural stereo world with exact ground truth: the embedded default data set.
+
+Each scene is a rectified pinhole pair looking at a far textured background plane (60-150 m)
+and a random number of textured objects (rectangles, fronto-parallel or slanted, boxes and
+spheres) at 4-80 m. Both views are ray-cast in vectorised numpy with a z-buffer, so occlusions
+are correct and the left-view disparity d = f b / Z - doffs is exact.
+
+Camera and size. The default camera is KITTI-like (focal 720 px, baseline 0.54 m) and the
+focal length is *not* scaled with the image size: a 256x512 image is a central crop of a
+KITTI-like sensor, not a downscaled frame. This keeps the far background at 2.6-6.5 px of
+disparity (where the quadratic depth error bites) and the nearest objects (4 m) at 97 px,
+inside SGBM's 128-pixel search. Pass `focal=720 * width / 1242` to emulate a resized KITTI frame
+instead (the far plane then sits at about 1 px).
+
+Textures live on the surfaces (in metres), so both cameras see the same albedo; they are
+periodic images (multi-scale 1/f noise, stripes, checkers, blobs and flat low-texture patches)
+sampled bilinearly with a texel of 1.5-4 px at the object's distance, so they do not alias.
+Lighting is Lambertian (view-independent, hence identical in both views); sensor noise and a
+small gain/bias difference of the right camera are added last, and both are configurable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from drjax.data.example import StereoExample
+from drjax.geometry import Calibration
+
+TEXTURE_SIZE = 128
+_TEXTURE_KINDS = ("noise", "blobs", "stripes", "checker", "flat")
+_TEXTURE_WEIGHTS = (0.35, 0.2, 0.15, 0.1, 0.2)
+
+
+@dataclasses.dataclass(frozen=True)
+class SyntheticConfig:
+    """Scene and camera parameters of the synthetic world (lengths in metres, pixels as px).
+
+    Attributes:
+      height, width: image size in pixels.
+      focal: focal length, px (not scaled with `width`; see the module docstring).
+      baseline: metres.
+      doffs: principal-point offset of the right camera, px (Middlebury convention).
+      background_depth: range of the background plane's depth at the image centre, m.
+      background_tilt_deg: largest tilt of the background plane away from fronto-parallel.
+      object_depth: range of object-centre depths, m (sampled log-uniformly).
+      num_objects: inclusive range of the number of objects.
+      object_size: range of an object's size as a fraction of the image width.
+      noise_std: sensor noise, grey levels (of 255), independent per camera.
+      photometric: largest relative gain difference of the right camera (bias up to half of it,
+        in units of full scale); 0 gives photometrically identical cameras.
+    """
+
+    height: int = 256
+    width: int = 512
+    focal: float = 720.0
+    baseline: float = 0.54
+    doffs: float = 0.0
+    background_depth: tuple[float, float] = (60.0, 150.0)
+    background_tilt_deg: float = 8.0
+    object_depth: tuple[float, float] = (4.0, 80.0)
+    num_objects: tuple[int, int] = (6, 16)
+    object_size: tuple[float, float] = (0.06, 0.35)
+    noise_std: float = 1.5
+    photometric: float = 0.03
+
+    def __post_init__(self):
+        if self.height < 8 or self.width < 8:
+            raise ValueError(f"image size must be at least 8x8, got {self.height}x{self.width}")
+        Calibration(self.focal, self.baseline, self.doffs)
+        lo, hi = self.object_depth
+        if not 0.5 < lo <= hi:
+            raise ValueError(f"object_depth must satisfy 0.5 < min <= max, got {self.object_depth}")
+        if not 0 < self.background_depth[0] <= self.background_depth[1]:
+            raise ValueError(f"background_depth must be positive, got {self.background_depth}")
+        if self.noise_std < 0 or self.photometric < 0:
+            raise ValueError("noise_std and photometric must be >= 0")
+
+    @property
+    def calibration(self) -> Calibration:
+        return Calibration(self.focal, self.baseline, self.doffs)
+
+    @property
+    def max_disparity(self) -> float:
+        """An upper bound of the scene's disparity, px (object surfaces can come closer than
+        the nearest centre depth, hence the 0.6 factor)."""
+        return self.focal * self.baseline / (0.6 * self.object_depth[0]) - self.doffs
+
+
+@dataclasses.dataclass(frozen=True)
+class SyntheticScene:
+    """Both rendered views: images uint8 (H, W, 3), depths float32 (H, W) in metres."""
+
+    left: np.ndarray
+    right: np.ndarray
+    depth_left: np.ndarray
+    depth_right: np.ndarray
+    calibration: Calibration
+
+
+# --- textures ---------------------------------------------------------------------------------
+
+
+def _periodic_noise(rng: np.random.Generator, count: int, beta: float) -> np.ndarray:
+    """`count` periodic 1/f^beta noise fields (count, S, S), each scaled to [0, 1]."""
+    size = TEXTURE_SIZE
+    spectrum = np.fft.rfft2(rng.standard_normal((count, size, size)))
+    fy = np.fft.fftfreq(size)[:, None]
+    fx = np.fft.rfftfreq(size)[None, :]
+    radius = np.hypot(fx, fy)
+    radius[0, 0] = 1.0
+    gain = radius**-beta
+    gain[0, 0] = 0.0
+    fields = np.fft.irfft2(spectrum * gain, s=(size, size))
+    lo = fields.min(axis=(1, 2), keepdims=True)
+    hi = fields.max(axis=(1, 2), keepdims=True)
+    return (fields - lo) / np.maximum(hi - lo, 1e-9)
+
+
+def _random_colour(rng: np.random.Generator) -> np.ndarray:
+    return rng.uniform(0.05, 1.0, 3) * rng.uniform(0.4, 1.0)
+
+
+def make_texture(rng: np.random.Generator, kind: str) -> np.ndarray:
+    """A periodic albedo texture (S, S, 3) float32 in [0, 1] of the given kind."""
+    size = TEXTURE_SIZE
+    c0, c1 = _random_colour(rng), _random_colour(rng)
+    noise, detail = _periodic_noise(rng, 2, rng.uniform(0.6, 1.6))
+    y, x = np.mgrid[0:size, 0:size].astype(np.float64)
+    if kind == "noise":
+        mix = noise
+    elif kind == "blobs":
+        mix = (noise > rng.uniform(0.35, 0.65)).astype(np.float64)
+    elif kind == "stripes":
+        kx, ky = rng.integers(-12, 13, 2)
+        kx = kx if (kx, ky) != (0, 0) else 4
+        wave = np.sin(2 * np.pi * (kx * x + ky * y) / size)
+        mix = 0.5 + 0.5 * np.tanh(rng.uniform(1.0, 6.0) * wave)
+    elif kind == "checker":
+        period = int(rng.choice([4, 8, 16, 32]))
+        mix = ((x // period + y // period) % 2).astype(np.float64)
+    elif kind == "flat":
+        # Low texture on purpose: +-1-3 % variation, where matching is hard.
+        mix = 0.5 + rng.uniform(0.01, 0.03) * (noise - 0.5)
+        c1 = c0
+    else:
+        raise ValueError(f"unknown texture kind {kind!r}; known: {_TEXTURE_KINDS}")
+    albedo = c0 + (c1 - c0) * mix[..., None]
+    if kind != "flat":
+        albedo = albedo * (0.8 + 0.4 * detail[..., None])
+    return np.clip(albedo, 0.0, 1.0).astype(np.float32)
+
+
+def _sample_texture(texture: np.ndarray, s: np.ndarray, t: np.ndarray, texel: float) -> np.ndarray:
+    """Bilinear, wrapping lookup at surface coordinates (s, t) in metres -> (..., 3)."""
+    size = texture.shape[0]
+    map_x = np.mod(s / texel, size).astype(np.float32)
+    map_y = np.mod(t / texel, size).astype(np.float32)
+    return cv2.remap(
+        texture, map_x, map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+    )
+
+
+# --- geometry of the primitives ---------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _Rectangle:
+    centre: np.ndarray
+    axis1: np.ndarray
+    axis2: np.ndarray
+    half1: float
+    half2: float
+
+    @property
+    def normal(self) -> np.ndarray:
+        return np.cross(self.axis1, self.axis2)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Object:
+    kind: str  # "rectangle", "box" or "sphere"
+    centre: np.ndarray
+    radius: float  # bounding-sphere radius, m
+    texture: np.ndarray
+    texel: float  # metres per texel
+    faces: tuple[_Rectangle, ...] = ()  # rectangle / box faces
+    rotation: np.ndarray | None = None  # sphere texture frame
+
+
+def _rotation(rng: np.random.Generator, max_tilt: float) -> np.ndarray:
+    """A random rotation: yaw in [-pi, pi], pitch and roll within +-max_tilt radians."""
+    yaw = rng.uniform(-np.pi, np.pi)
+    pitch, roll = rng.uniform(-max_tilt, max_tilt, 2)
+    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    rot_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rot_x = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
+    rot_z = np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]])
+    return rot_y @ rot_x @ rot_z
+
+
+def _box_faces(centre, rotation, halves) -> tuple[_Rectangle, ...]:
+    """The six faces of a box, each with axis1 x axis2 = its outward normal."""
+    faces = []
+    for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # e_i x e_j = e_k
+        for sign in (1.0, -1.0):
+            first, second = (i, j) if sign > 0 else (j, i)
+            faces.append(
+                _Rectangle(
+                    centre + sign * halves[k] * rotation[:, k],
+                    rotation[:, first], rotation[:, second], halves[first], halves[second],
+                )
+            )
+    return tuple(faces)
+
+
+def _random_object(rng, config: SyntheticConfig, kind_texture: str) -> _Object:
+    lo, hi = config.object_depth
+    depth = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    # Metres spanned by the image at this depth; objects may hang over the border.
+    span_x = config.width * depth / config.focal
+    span_y = config.height * depth / config.focal
+    size = min(rng.uniform(*config.object_size) * span_x, 0.5 * depth)
+    centre = np.array([rng.uniform(-0.6, 0.6) * span_x, rng.uniform(-0.6, 0.6) * span_y, depth])
+    texture = make_texture(rng, kind_texture)
+    texel = depth / config.focal * rng.uniform(1.5, 4.0)
+    kind = str(rng.choice(["rectangle", "box", "sphere"], p=[0.45, 0.35, 0.2]))
+    if kind == "sphere":
+        radius = 0.5 * size
+        return _Object(kind, centre, radius, texture, texel, rotation=_rotation(rng, np.pi))
+    if kind == "box":
+        halves = 0.5 * size * rng.uniform(0.3, 1.0, 3)
+        faces = _box_faces(centre, _rotation(rng, 0.5), halves)
+        return _Object(kind, centre, float(np.linalg.norm(halves)), texture, texel, faces)
+    # A rectangle, fronto-parallel or slanted up to 60 degrees, facing the cameras.
+    tilted = rng.random() >= 0.4
+    rotation = _rotation(rng, 1.05) if tilted else np.eye(3)
+    a1, a2 = rotation[:, 0], rotation[:, 1]
+    if abs(np.cross(a1, a2)[2]) < 0.5:  # too edge-on to see: keep it fronto-parallel
+        a1, a2 = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
+    halves = 0.5 * size * rng.uniform(0.4, 1.0, 2)
+    face = _Rectangle(centre, a1, a2, halves[0], halves[1])
+    return _Object("rectangle", centre, float(np.linalg.norm(halves)), texture, texel, (face,))
+
+
+# --- ray casting ------------------------------------------------------------------------------
+
+
+def _pixel_box(obj: _Object, origin_x: float, cx: float, cy: float, config) -> tuple | None:
+    """The image rectangle (v0, v1, u0, u1) that contains the object's bounding sphere."""
+    z0 = obj.centre[2] - obj.radius
+    if z0 <= 0.05:
+        return None
+    corners_x = obj.centre[0] - origin_x + np.array([-1, 1]) * obj.radius
+    corners_y = obj.centre[1] + np.array([-1, 1]) * obj.radius
+    zs = np.array([z0, obj.centre[2] + obj.radius])
+    us = config.focal * corners_x[:, None] / zs[None, :] + cx
+    vs = config.focal * corners_y[:, None] / zs[None, :] + cy
+    u0, u1 = max(int(np.floor(us.min())), 0), min(int(np.ceil(us.max())) + 1, config.width)
+    v0, v1 = max(int(np.floor(vs.min())), 0), min(int(np.ceil(vs.max())) + 1, config.height)
+    if u0 >= u1 or v0 >= v1:
+        return None
+    return v0, v1, u0, u1
+
+
+def _intersect_rectangle(face: _Rectangle, origin, dx, dy):
+    """Depth (inf on a miss) and surface coordinates of rays (dx, dy, 1) from `origin`."""
+    normal = face.normal
+    denom = normal[0] * dx + normal[1] * dy + normal[2]
+    offset = face.centre - origin
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.dot(normal, offset) / denom
+    rel_x, rel_y, rel_z = t * dx - offset[0], t * dy - offset[1], t - offset[2]
+    s1 = rel_x * face.axis1[0] + rel_y * face.axis1[1] + rel_z * face.axis1[2]
+    s2 = rel_x * face.axis2[0] + rel_y * face.axis2[1] + rel_z * face.axis2[2]
+    hit = (t > 0) & (np.abs(s1) <= face.half1) & (np.abs(s2) <= face.half2)
+    return np.where(hit, t, np.inf), s1, s2
+
+
+def _intersect_sphere(obj: _Object, origin, dx, dy):
+    oc = origin - obj.centre
+    a = dx * dx + dy * dy + 1.0
+    b = 2.0 * (dx * oc[0] + dy * oc[1] + oc[2])
+    c = float(oc @ oc) - obj.radius**2
+    disc = b * b - 4.0 * a * c
+    t = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+    hit = (disc >= 0) & (t > 0)
+    depth = np.where(hit, t, np.inf)
+    px, py, pz = origin[0] + t * dx, origin[1] + t * dy, origin[2] + t
+    local = np.stack([px, py, pz], -1) - obj.centre
+    local = local @ obj.rotation / obj.radius  # unit vectors in the texture frame
+    lon = np.arctan2(local[..., 0], -local[..., 2])
+    lat = np.arcsin(np.clip(local[..., 1], -1.0, 1.0))
+    normal = (np.stack([px, py, pz], -1) - obj.centre) / obj.radius
+    return depth, lon * obj.radius, lat * obj.radius, normal
+
+
+def _shade(albedo, normal, light, ambient):
+    """Lambertian shading; `normal` (..., 3) or (3,), `light` points towards the light."""
+    diffuse = np.clip(np.tensordot(normal, -light, axes=([-1], [0])), 0.0, None)
+    return albedo * (ambient + (1.0 - ambient) * np.asarray(diffuse)[..., None])
+
+
+def _render_view(objects, background: _Object, light, ambient, origin, cx, cy, config):
+    """Ray-casts one camera: returns (image float32 (H, W, 3) in [0, 1], depth (H, W) m)."""
+    height, width, focal = config.height, config.width, config.focal
+    us = (np.arange(width, dtype=np.float64) - cx) / focal
+    vs = (np.arange(height, dtype=np.float64) - cy) / focal
+    dx_full, dy_full = np.meshgrid(us, vs)
+    # The background plane covers every pixel.
+    face = background.faces[0]
+    depth, s1, s2 = _intersect_rectangle(face, origin, dx_full, dy_full)
+    image = _sample_texture(background.texture, s1, s2, background.texel)
+    image = _shade(image, _facing(face.normal, face.centre), light, ambient)
+    zbuf = depth.astype(np.float64)
+    for obj in objects:
+        box = _pixel_box(obj, origin[0], cx, cy, config)
+        if box is None:
+            continue
+        v0, v1, u0, u1 = box
+        dx, dy = dx_full[v0:v1, u0:u1], dy_full[v0:v1, u0:u1]
+        if obj.kind == "sphere":
+            z, s, t, normal = _intersect_sphere(obj, origin, dx, dy)
+            front = z < zbuf[v0:v1, u0:u1]
+            if not front.any():
+                continue
+            colour = _shade(_sample_texture(obj.texture, s, t, obj.texel), normal, light, ambient)
+            _composite(zbuf, image, (v0, v1, u0, u1), z, colour, front)
+            continue
+        for face in obj.faces:
+            # Back-face culling per camera (outward normals); rectangles are two-sided.
+            if obj.kind == "box" and face.normal @ (origin - face.centre) <= 0:
+                continue
+            z, s, t = _intersect_rectangle(face, origin, dx, dy)
+            front = z < zbuf[v0:v1, u0:u1]
+            if not front.any():
+                continue
+            normal = face.normal if obj.kind == "box" else _facing(face.normal, face.centre)
+            colour = _shade(_sample_texture(obj.texture, s, t, obj.texel), normal, light, ambient)
+            _composite(zbuf, image, (v0, v1, u0, u1), z, colour, front)
+    return image.astype(np.float32), zbuf.astype(np.float32)
+
+
+def _facing(normal, point):
+    """The normal flipped to face the left camera (at the origin), so both views shade alike."""
+    return normal if normal @ (-point) > 0 else -normal
+
+
+def _composite(zbuf, image, box, depth, colour, front):
+    v0, v1, u0, u1 = box
+    zview, iview = zbuf[v0:v1, u0:u1], image[v0:v1, u0:u1]
+    zview[front] = depth[front]
+    iview[front] = colour[front]
+
+
+def _build_scene(rng: np.random.Generator, config: SyntheticConfig):
+    bg_depth = rng.uniform(*config.background_depth)
+    tilt = np.deg2rad(config.background_tilt_deg)
+    rotation = _rotation(rng, tilt) if tilt > 0 else np.eye(3)
+    # Only tilt the background: drop the yaw part so it stays nearly fronto-parallel.
+    yaw_angle = np.arctan2(rotation[0, 2], rotation[2, 2])
+    c, s = np.cos(-yaw_angle), np.sin(-yaw_angle)
+    rotation = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]) @ rotation
+    face = _Rectangle(np.array([0.0, 0.0, bg_depth]), rotation[:, 0], rotation[:, 1], 1e7, 1e7)
+    bg_kind = str(rng.choice(["noise", "blobs", "stripes", "checker"], p=[0.5, 0.3, 0.1, 0.1]))
+    background = _Object(
+        "rectangle", face.centre, 1e7, make_texture(rng, bg_kind),
+        bg_depth / config.focal * rng.uniform(1.5, 3.0), (face,),
+    )
+    count = int(rng.integers(config.num_objects[0], config.num_objects[1] + 1))
+    kinds = rng.choice(_TEXTURE_KINDS, size=count, p=_TEXTURE_WEIGHTS)
+    objects = [_random_object(rng, config, str(k)) for k in kinds]
+    light = rng.normal(size=3)
+    light[2] = abs(light[2]) + 0.5  # light travels into the scene, from the cameras' side
+    light /= np.linalg.norm(light)
+    ambient = rng.uniform(0.3, 0.6)
+    exposure = rng.uniform(0.8, 1.2)
+    return background, objects, light, ambient, exposure
+
+
+def render_scene(seed: int | Sequence[int], *, config: SyntheticConfig = SyntheticConfig()) -> SyntheticScene:
+    """Renders one scene, deterministically from `seed` (an int or a sequence of ints).
+
+    Returns:
+      A SyntheticScene: left/right uint8 (H, W, 3); depth_left/depth_right float32 (H, W) in
+      metres (every pixel hits the background plane, so depth is finite everywhere).
+    """
+    rng = np.random.default_rng(seed)
+    background, objects, light, ambient, exposure = _build_scene(rng, config)
+    cx, cy = (config.width - 1) / 2.0, (config.height - 1) / 2.0
+    left, depth_left = _render_view(objects, background, light, ambient, np.zeros(3), cx, cy, config)
+    origin_right = np.array([config.baseline, 0.0, 0.0])
+    right, depth_right = _render_view(
+        objects, background, light, ambient, origin_right, cx + config.doffs, cy, config
+    )
+    left, right = left * exposure, right * exposure
+    if config.photometric > 0:
+        gain = 1.0 + rng.uniform(-1, 1, 3) * config.photometric
+        bias = rng.uniform(-0.5, 0.5) * config.photometric
+        right = right * gain + bias
+    if config.noise_std > 0:
+        sigma = config.noise_std / 255.0
+        left = left + rng.normal(0.0, sigma, left.shape)
+        right = right + rng.normal(0.0, sigma, right.shape)
+    return SyntheticScene(
+        left=_to_uint8(left),
+        right=_to_uint8(right),
+        depth_left=depth_left,
+        depth_right=depth_right,
+        calibration=config.calibration,
+    )
+
+
+def _to_uint8(image: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(image * 255.0), 0, 255).astype(np.uint8)
+
+
+def synthetic_example(
+    seed: int | Sequence[int], *, config: SyntheticConfig = SyntheticConfig(), id: str | None = None
+) -> StereoExample:
+    """One synthetic StereoExample: disparity_gt = f b / depth - doffs (px), valid everywhere."""
+    scene = render_scene(seed, config=config)
+    calib = scene.calibration
+    depth = scene.depth_left
+    disparity = (calib.focal_baseline / depth.astype(np.float64) - calib.doffs).astype(np.float32)
+    valid = (disparity > 0).astype(np.uint8)
+    name = id if id is not None else "synthetic-" + "-".join(map(str, np.atleast_1d(seed)))
+    return StereoExample(
+        id=name,
+        left=scene.left,
+        right=scene.right,
+        calibration=calib,
+        disparity_gt=np.where(valid, disparity, 0).astype(np.float32),
+        depth_gt=np.where(valid, depth, 0).astype(np.float32),
+        valid=valid,
+        max_disparity=float(config.max_disparity),
+        source="synthetic",
+    )
