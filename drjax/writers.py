@@ -17,8 +17,10 @@ import re
 import tempfile
 from collections.abc import Iterator, Sequence
 
+import cv2
 import numpy as np
 
+from drjax.data.formats import encode_pfm, encode_png
 from drjax.errors import InputError
 
 # Output format name -> file-name suffix appended to the pair's stem.
@@ -89,18 +91,6 @@ def clean_depth(depth: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(depth) & (depth > 0), depth, np.float32(0)).astype(np.float32)
 
 
-def encode_png(image: np.ndarray) -> bytes:
-    """PNG bytes of a (H, W) uint8/uint16 or (H, W, 3) uint8 RGB image."""
-    import cv2
-
-    if image.ndim == 3:
-        image = image[..., ::-1]  # OpenCV stores BGR
-    ok, buffer = cv2.imencode(".png", np.ascontiguousarray(image))
-    if not ok:  # pragma: no cover - OpenCV refuses only impossible arrays
-        raise ValueError(f"cannot encode an image of shape {image.shape} {image.dtype} as PNG")
-    return buffer.tobytes()
-
-
 def write_npy(path, depth: np.ndarray) -> pathlib.Path:
     """Depth as float32 metres (0 = invalid) in NumPy's .npy format."""
     with atomic_output(path) as temp:
@@ -120,23 +110,9 @@ def write_png16(path, depth: np.ndarray) -> pathlib.Path:
     return write_bytes_atomic(path, encode_png(depth_to_png16(depth)))
 
 
-def pfm_bytes(array: np.ndarray) -> bytes:
-    """A single-channel little-endian PFM: header `Pf`, `W H`, scale -1, rows bottom to top."""
-    array = np.asarray(array, dtype="<f4")
-    height, width = array.shape
-    header = f"Pf\n{width} {height}\n-1.0\n".encode("ascii")
-    return header + np.ascontiguousarray(array[::-1]).tobytes()
-
-
 def write_pfm(path, depth: np.ndarray) -> pathlib.Path:
-    """Depth (metres, 0 = invalid) as a PFM file; the data set's PFM writer when it exists."""
-    try:
-        from drjax.data.formats import write_pfm as shared_write_pfm
-    except ImportError:
-        return write_bytes_atomic(path, pfm_bytes(clean_depth(depth)))
-    with atomic_output(path) as temp:
-        shared_write_pfm(temp, clean_depth(depth))
-    return pathlib.Path(path)
+    """Depth (metres, 0 = invalid) as a little-endian single-channel PFM file."""
+    return write_bytes_atomic(path, encode_pfm(clean_depth(depth)))
 
 
 def point_cloud(
@@ -209,8 +185,6 @@ def colourise_depth(depth: np.ndarray, *, max_depth: float | None = None) -> np.
     Inverse depth keeps near structure visible; `max_depth` (metres) sets the far end of the
     scale, by default the 95th percentile of the valid depths.
     """
-    import cv2
-
     depth = clean_depth(depth)
     valid = depth > 0
     if not valid.any():
