@@ -1,0 +1,168 @@
+"""The drjax side of the benchmark: the UNet train step and inference, and the full refiner."""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import drjax  # noqa: F401  (applies the fast XLA CPU flags before jax starts)
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from drjax import losses
+from drjax.models import DepthRefiner, UNet
+
+if __package__:
+    from . import workload as wl
+else:  # run by path inside a benchmark worker
+    import workload as wl
+
+
+def device_name() -> str:
+    device = jax.devices()[0]
+    if device.platform == "cpu":
+        return f"cpu: {wl.cpu_name()}"
+    return f"{device.platform}: {device.device_kind}"
+
+
+def cost_flops(compiled) -> float | None:
+    """FLOPs of one call as XLA's cost analysis counts them (None where the backend has none)."""
+    try:
+        cost = compiled.cost_analysis()
+    except Exception:  # noqa: BLE001  (backends without cost analysis)
+        return None
+    if isinstance(cost, list | tuple):
+        cost = cost[0] if cost else {}
+    return float(cost["flops"]) if cost and "flops" in cost else None
+
+
+def cost_bytes(compiled) -> float | None:
+    try:
+        cost = compiled.cost_analysis()
+    except Exception:  # noqa: BLE001
+        return None
+    if isinstance(cost, list | tuple):
+        cost = cost[0] if cost else {}
+    return float(cost["bytes accessed"]) if cost and "bytes accessed" in cost else None
+
+
+def make_train_step(model: UNet, optimizer: optax.GradientTransformation):
+    """A jitted Adam step of the UNet on the relative depth loss; params and state donated."""
+
+    def loss_fn(params, batch):
+        residual = model.apply(params, batch["x"])[..., 0]
+        return losses.relative_depth_loss(
+            residual, batch["depth_backbone"], batch["depth_gt"], batch["valid"])
+
+    @functools.partial(jax.jit, donate_argnums=(0, 1))
+    def train_step(params, opt_state, batch):
+        loss, grads = jax.value_and_grad(loss_fn)(params, batch)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, loss
+
+    return train_step
+
+
+def make_unet_infer(model: UNet, height: int, width: int):
+    """Jitted inference on (B, H, W, 7): edge-pad to a multiple of 8, run, crop to (B, H, W)."""
+    padded_h, padded_w = wl.padded_size(height, width)
+
+    @jax.jit
+    def infer(params, x):
+        x = jnp.pad(x, ((0, 0), (0, padded_h - height), (0, padded_w - width), (0, 0)),
+                    mode="edge")
+        return model.apply(params, x)[:, :height, :width, 0]
+
+    return infer
+
+
+def refiner_inputs(workload: wl.Workload) -> dict[str, np.ndarray]:
+    """KITTI-like inputs for DepthRefiner: images in [0, 1], disparity 1-100 px, f 721 px."""
+    rng = np.random.default_rng(0)
+    shape = (workload.batch, workload.height, workload.width)
+    return {
+        "left": rng.uniform(size=shape + (3,)).astype(np.float32),
+        "right": rng.uniform(size=shape + (3,)).astype(np.float32),
+        "disparity_backbone": rng.uniform(1.0, 100.0, shape).astype(np.float32),
+        "focal": np.full((workload.batch,), 721.0, np.float32),
+        "baseline": np.full((workload.batch,), 0.54, np.float32),
+    }
+
+
+class JaxSide:
+    """Serves one workload to the worker protocol: setup(), run(n) -> seconds per call."""
+
+    framework = "drjax"
+
+    def __init__(self, workload: wl.Workload):
+        self.workload = workload
+        self.info: dict = {"device": device_name(), "version": jax.__version__}
+
+    def setup(self) -> None:
+        w = self.workload
+        key = jax.random.key(0)
+        if w.task == "peak":
+            n = w.height
+            a = jax.random.uniform(key, (n, n))
+            b = jax.random.uniform(jax.random.fold_in(key, 1), (n, n))
+            matmul = jax.jit(jnp.dot)
+            self._call = lambda: matmul(a, b)
+            self.info["flops"] = 2.0 * n**3
+            self._time_first_call()
+            return
+        if w.task == "refiner":
+            model = DepthRefiner(features=w.features)
+            inputs = {k: jnp.asarray(v) for k, v in refiner_inputs(w).items()}
+            params = jax.jit(model.init)(key, **inputs)
+            fn = jax.jit(lambda p, i: model.apply(p, **i)["depth"])
+            args = (params, inputs)
+        else:
+            model = UNet(w.features)
+            params = jax.jit(model.init)(key, jnp.zeros((1, 8, 8, wl.IN_CHANNELS)))
+            batch = {k: jnp.asarray(v) for k, v in wl.make_batch(w).items()}
+            if w.task == "train":
+                optimizer = optax.adam(wl.LEARNING_RATE)
+                fn = make_train_step(model, optimizer)
+                args = (params, optimizer.init(params), batch)
+            elif w.task == "infer":
+                fn = make_unet_infer(model, w.height, w.width)
+                args = (params, batch["x"])
+            else:
+                raise ValueError(f"unknown task {w.task!r}")
+        self.info["parameters"] = int(sum(p.size for p in jax.tree.leaves(params)))
+        start = time.perf_counter()
+        compiled = fn.lower(*args).compile()
+        self.info["compile_s"] = time.perf_counter() - start
+        self.info["flops"] = cost_flops(compiled)
+        self.info["bytes_accessed"] = cost_bytes(compiled)
+        if w.task == "train":
+            state = list(args)
+
+            def call():
+                state[0], state[1], loss = compiled(*state)
+                return loss
+
+            self._call = call
+        else:
+            self._call = lambda: compiled(*args)
+        self._time_first_call()
+
+    def _time_first_call(self) -> None:
+        start = time.perf_counter()
+        jax.block_until_ready(self._call())
+        self.info["first_call_s"] = time.perf_counter() - start
+
+    def run(self, n: int) -> list[float]:
+        times = []
+        for _ in range(n):
+            start = time.perf_counter()
+            jax.block_until_ready(self._call())
+            times.append(time.perf_counter() - start)
+        return times
+
+    def device_peak_bytes(self) -> int | None:
+        stats = jax.devices()[0].memory_stats() or {}
+        peak = stats.get("peak_bytes_in_use")
+        return int(peak) if peak is not None else None

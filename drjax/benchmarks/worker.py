@@ -1,0 +1,84 @@
+"""One benchmark worker process: one framework, one workload, driven over stdin/stdout.
+
+Run by path (`python .../worker.py --framework pytorch ...`) so that the PyTorch worker never
+imports drjax or jax and its peak memory is PyTorch's alone. Protocol, one line each way:
+  harness -> worker: "run N" (time N calls), "stats", "quit"
+  worker -> harness: "@@bench {json}" lines; anything else on stdout is ignored.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+
+PREFIX = "@@bench "
+
+
+def peak_rss_bytes() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux reports KiB
+
+
+def current_rss_bytes() -> int:
+    with open("/proc/self/statm") as statm:
+        pages = int(statm.read().split()[1])
+    return pages * resource.getpagesize()
+
+
+def send(message: dict) -> None:
+    sys.stdout.write(PREFIX + json.dumps(message) + "\n")
+    sys.stdout.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--framework", choices=("drjax", "pytorch"), required=True)
+    parser.add_argument("--task", choices=("train", "infer", "refiner", "peak"), required=True)
+    parser.add_argument("--batch", type=int, required=True)
+    parser.add_argument("--height", type=int, required=True)
+    parser.add_argument("--width", type=int, required=True)
+    parser.add_argument("--features", type=int, nargs="+", default=None)
+    args = parser.parse_args(argv)
+
+    start = time.perf_counter()
+    if __package__:
+        from . import workload as wl
+    else:
+        import workload as wl
+    if args.framework == "pytorch":
+        side_module = __import__("torch_twin") if not __package__ else None
+        if side_module is None:
+            from . import torch_twin as side_module
+        side_class = side_module.TorchSide
+    else:
+        side_module = __import__("jax_side") if not __package__ else None
+        if side_module is None:
+            from . import jax_side as side_module
+        side_class = side_module.JaxSide
+    import_s = time.perf_counter() - start
+
+    features = tuple(args.features) if args.features else wl.FEATURES
+    workload = wl.Workload(args.task, args.batch, args.height, args.width, features)
+    side = side_class(workload)
+    rss_before_setup = current_rss_bytes()
+    side.setup()
+    send({"event": "ready", "import_s": import_s, "rss_before_setup_bytes": rss_before_setup,
+          **side.info})
+    for line in sys.stdin:
+        command = line.split()
+        if not command:
+            continue
+        if command[0] == "run":
+            send({"event": "times", "times": side.run(int(command[1]))})
+        elif command[0] == "stats":
+            send({"event": "stats", "peak_rss_bytes": peak_rss_bytes(),
+                  "device_peak_bytes": side.device_peak_bytes()})
+        elif command[0] == "quit":
+            break
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
