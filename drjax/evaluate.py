@@ -22,7 +22,6 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike
 
@@ -93,7 +92,8 @@ def make_predict_fn(model, params) -> Callable[[Mapping[str, np.ndarray]], dict[
 
     The returned function takes an example as given by `drjax.data.pipeline.iterate_examples`
     (uint8 images (H, W, 3), float disparity (H, W), scalar calibration) and returns numpy arrays
-    (H, W): "depth" (refined, metres), "depth_backbone" (metres), "disparity" (refined, px).
+    (H, W): "depth" (refined, metres), "depth_backbone" (the backbone's own depth, metres,
+    before any clamping inside the model), "disparity" (refined, px).
     """
     variables = _as_variables(params)
 
@@ -101,12 +101,13 @@ def make_predict_fn(model, params) -> Callable[[Mapping[str, np.ndarray]], dict[
     def apply(variables, left, right, disparity_backbone, focal, baseline, doffs, backbone_valid):
         out = model.apply(variables, left, right, disparity_backbone, focal, baseline, doffs,
                           backbone_valid)
-        disparity = geometry.depth_to_disparity(
-            out["depth"], focal=focal[:, None, None], baseline=baseline[:, None, None],
-            doffs=doffs[:, None, None],
-        )
-        return {"depth": out["depth"], "depth_backbone": out["depth_backbone"],
-                "disparity": disparity}
+        camera = dict(focal=focal[:, None, None], baseline=baseline[:, None, None],
+                      doffs=doffs[:, None, None])
+        # The backbone as it is, not as the model saw it (a model may clamp its input depth):
+        # the baseline numbers must be the backbone's own.
+        depth_backbone = geometry.disparity_to_depth(disparity_backbone, **camera)
+        disparity = geometry.depth_to_disparity(out["depth"], **camera)
+        return {"depth": out["depth"], "depth_backbone": depth_backbone, "disparity": disparity}
 
     def predict(example: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         image = lambda key: np.asarray(example[key], np.float32)[None] / 255.0  # noqa: E731

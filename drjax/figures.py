@@ -73,31 +73,34 @@ def quadratic_plot(
 
 def shading_panel(
     path: os.PathLike | str,
-    rows: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray]],
+    rows: Sequence[tuple[str, Sequence[np.ndarray]]],
     *,
     column_titles: Sequence[str] = ("left image", "backbone shading", "refined shading"),
     dpi: int = 110,
 ) -> pathlib.Path:
-    """The Fig. 1 layout: per row the left image, then the two shading images.
+    """The Fig. 1 layout: per row the left image, then shading images, side by side.
 
     Args:
       path: PNG to write.
-      rows: (name, left (H, W, 3) uint8 or [0, 1] float, backbone shading (H, W) in [0, 1],
-        refined shading (H, W) in [0, 1]) for each example.
+      rows: (name, panels) per example: panels[0] the left image (H, W, 3) uint8 or float in
+        [0, 1], the others (H, W) grey images in [0, 1]; one title per panel.
     """
     if not rows:
         raise ValueError("shading_panel needs at least one row")
+    columns = len(column_titles)
+    if any(len(panels) != columns for _, panels in rows):
+        raise ValueError(f"every row needs {columns} panels, one per column title")
     plt = _pyplot()
-    height, width = np.asarray(rows[0][2]).shape
-    scale = 3.2 / max(width, 1)
-    figure, axes = plt.subplots(len(rows), 3, squeeze=False,
-                                figsize=(3 * 3.2, len(rows) * height * scale + 0.5))
-    for row_axes, (name, left, backbone, refined) in zip(axes, rows):
-        left = np.asarray(left)
-        left = left / 255.0 if left.dtype == np.uint8 else left
-        panels = (np.clip(left, 0, 1), np.asarray(backbone), np.asarray(refined))
+    height, width = np.asarray(rows[0][1][0]).shape[:2]
+    panel_width = 3.2
+    figure, axes = plt.subplots(len(rows), columns, squeeze=False, figsize=(
+        columns * panel_width, len(rows) * height * panel_width / max(width, 1) + 0.5))
+    for row_axes, (name, panels) in zip(axes, rows):
         for column, (ax, image) in enumerate(zip(row_axes, panels)):
-            ax.imshow(image, cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest")
+            image = np.asarray(image)
+            image = image / 255.0 if image.dtype == np.uint8 else image
+            ax.imshow(np.clip(image, 0.0, 1.0), cmap="gray", vmin=0.0, vmax=1.0,
+                      interpolation="nearest")
             ax.set_xticks([])
             ax.set_yticks([])
             if ax is axes[0][column]:

@@ -63,12 +63,14 @@ def test_shading_panel_lays_out_three_columns(tmp_path):
     rng = np.random.default_rng(0)
     left = rng.integers(0, 256, (32, 64, 3), dtype=np.uint8)
     flat = np.ones((32, 64))
-    rows = [("a", left, flat, 0.5 * flat), ("b", left, 0.2 * flat, flat)]
+    rows = [("a", [left, flat, 0.5 * flat]), ("b", [left, 0.2 * flat, flat])]
     pixels = matplotlib.image.imread(figures.shading_panel(tmp_path / "s.png", rows))
     height, width = pixels.shape[:2]
     assert width > 2 * height * 0.9  # three 2:1 panels side by side, two rows
     with pytest.raises(ValueError, match="at least one row"):
         figures.shading_panel(tmp_path / "empty.png", [])
+    with pytest.raises(ValueError, match="3 panels"):
+        figures.shading_panel(tmp_path / "bad.png", [("a", [left, flat])])
 
 
 def test_bar_plot(tmp_path):

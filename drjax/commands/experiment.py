@@ -1,0 +1,97 @@
+"""`drjax experiment {ablation,quadratic,shading,cross-calibration,results} --out DIR`.
+
+Each runs from nothing on the embedded default (synthetic world + SGBM): it prepares the data set
+and trains the model unless --data-dir / --checkpoint are given, and reuses what an earlier run
+left under --out.
+"""
+
+ACCEPTS_CONFIG_OVERRIDES = True
+
+EXPERIMENTS = {
+    "ablation": "multiplicative vs additive residual under the same budget (Table 4)",
+    "quadratic": "median depth error per 1 m bin and fitted quadratics (Fig. 2)",
+    "shading": "shading images (|grad Z| + eps)^-1 beside the left image (Fig. 1)",
+    "cross-calibration": "a model trained on one camera, evaluated on another f*b",
+    "results": "everything, plus Middlebury k-fold, into RESULTS.md",
+}
+
+
+def _common_options(parser):
+    parser.add_argument("--out", required=True, metavar="DIR", help="results folder")
+    parser.add_argument("--config", metavar="FILE",
+                        help="training config (path, or a name in configs/; default synthetic)")
+    parser.add_argument("--steps", type=int, help="training steps (= --config.train.steps)")
+    parser.add_argument("--data-dir", metavar="DIR",
+                        help="a prepared data set instead of the synthetic one")
+    parser.add_argument("--num-examples", type=int, help="synthetic pairs to prepare")
+    parser.add_argument("--height", type=int, help="synthetic image height, px")
+    parser.add_argument("--width", type=int, help="synthetic image width, px")
+    parser.add_argument("--seed", type=int, default=0, help="synthetic data seed")
+    parser.add_argument("--max-depth", type=float, default=100.0, metavar="M")
+    parser.add_argument("--max-disparity", type=float, default=None, metavar="PX",
+                        help="default: the data set's backbone max disparity")
+
+
+def configure(parser):
+    sub = parser.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
+    for name, summary in EXPERIMENTS.items():
+        child = sub.add_parser(name, help=summary, description=summary)
+        _common_options(child)
+        if name != "ablation" and name != "results":
+            child.add_argument("--checkpoint", metavar="WORKDIR",
+                               help="a trained workdir instead of training one")
+        if name == "shading":
+            child.add_argument("--count", type=int, default=3, help="images to draw")
+            child.add_argument("--epsilon", type=float, default=0.05,
+                               help="eps of (|grad Z| + eps)^-1, metres per pixel")
+        if name in ("cross-calibration", "results"):
+            child.add_argument("--other-focal", type=float, default=1000.0, metavar="PX")
+            child.add_argument("--other-baseline", type=float, default=0.25, metavar="M")
+        if name == "results":
+            child.add_argument("--middlebury", metavar="DIR",
+                               help="Middlebury v2 scenes to cross-validate on (4-fold)")
+            child.add_argument("--kfold-steps", type=int, default=100,
+                               help="fine-tuning steps per Middlebury fold")
+            child.add_argument("--publish", metavar="DOCS_DIR",
+                               help="also copy RESULTS.md and its figures into DOCS_DIR")
+    parser.epilog = "Config overrides apply to every training run: --config.train.batch_size=4"
+
+
+def run(args) -> int:
+    from drjax import configuration
+    from drjax.experiments import default
+
+    overrides, rest = configuration.split_overrides(getattr(args, "config_overrides", []))
+    if rest:
+        raise ValueError(f"unrecognized arguments: {' '.join(rest)}")
+    if args.steps is not None:
+        overrides.append(f"train.steps={args.steps}")
+    setup = default.Setup(
+        out=args.out, config=args.config, overrides=overrides, data_dir=args.data_dir,
+        checkpoint=getattr(args, "checkpoint", None), num_examples=args.num_examples,
+        height=args.height, width=args.width, seed=args.seed, max_depth=args.max_depth,
+        max_disparity=args.max_disparity)
+    if args.experiment == "ablation":
+        report = default.run_ablation(setup)
+        print((setup.out / "ablation" / "ablation.md").read_text(), end="")
+    elif args.experiment == "quadratic":
+        report = default.run_quadratic(setup)
+        print({k: report["coefficients"][k] for k in ("backbone", "refined")})
+    elif args.experiment == "shading":
+        print(default.run_shading(setup, count=args.count, epsilon=args.epsilon))
+    elif args.experiment == "cross-calibration":
+        default.run_cross_calibration(setup, focal=args.other_focal,
+                                      baseline=args.other_baseline)
+        print((setup.out / "crosscal" / "crosscal.md").read_text(), end="")
+    else:
+        import shlex
+        import sys
+
+        from drjax.experiments import results
+
+        path = results.run_results(setup, middlebury=args.middlebury,
+                                   kfold_steps=args.kfold_steps, other_focal=args.other_focal,
+                                   other_baseline=args.other_baseline, publish=args.publish,
+                                   command="drjax " + shlex.join(sys.argv[1:]))
+        print(path)
+    return 0

@@ -1,0 +1,9 @@
+"""The paper's experiments, each a function that writes its tables and figures under a folder.
+
+- `kfold.run_kfold`: k-fold fine-tuning and evaluation (Table 2).
+- `ablation.run_ablation`: multiplicative vs additive residual, same budget (Table 4).
+- `analysis`: quadratic error analysis (Fig. 2) and shading images (Fig. 1).
+- `crosscal.run_cross_calibration`: a model evaluated on a camera with another f*b.
+- `default`: all of them on the embedded default (synthetic world + SGBM), from nothing.
+- `results`: docs/RESULTS.md regenerated from one command.
+"""

@@ -1,0 +1,126 @@
+"""The paper's two analyses of one trained model: quadratic error (Fig. 2) and shading (Fig. 1).
+
+Both run the model once over the held-out images (drjax.evaluate) and look at the predictions:
+the quadratic analysis pools every evaluated pixel, the shading figure draws the first few images.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from drjax import figures, metrics, shading
+from drjax.evaluate import write_json
+
+
+class PixelPool:
+    """Collects true, backbone and refined depth of every evaluated pixel (an on_image hook)."""
+
+    def __init__(self):
+        self._parts: dict[str, list[np.ndarray]] = {"gt": [], "backbone": [], "refined": []}
+
+    def __call__(self, example, prediction, mask) -> None:
+        mask = np.asarray(mask, bool)
+        self._parts["gt"].append(np.asarray(example["depth_gt"], np.float32)[mask])
+        self._parts["backbone"].append(np.asarray(prediction["depth_backbone"])[mask])
+        self._parts["refined"].append(np.asarray(prediction["depth"])[mask])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.concatenate(v) if v else np.zeros(0, np.float32)
+                for k, v in self._parts.items()}
+
+
+def quadratic_analysis(
+    depth_gt: np.ndarray,
+    depth_backbone: np.ndarray,
+    depth_refined: np.ndarray,
+    *,
+    bin_width: float = 1.0,
+    max_depth: float = 100.0,
+    min_count: int = 20,
+) -> dict[str, Any]:
+    """Median absolute depth error per true-depth bin, before and after refinement, and the
+    least-squares quadratic a z^2 + b z + c through each (bins with >= min_count pixels).
+
+    Args:
+      depth_gt, depth_backbone, depth_refined: (N,) pooled pixels, metres (already masked).
+      bin_width: metres per bin; max_depth: last bin edge, metres.
+
+    Returns:
+      A JSON-ready dict: centres, counts, median_error {backbone, refined} (metres, None for
+      empty bins), coefficients {backbone, refined} as {a, b, c}, and quadratic_ratio =
+      a_refined / a_backbone (below 1: a weaker quadratic trend after refinement).
+    """
+    valid = np.ones(np.shape(depth_gt), bool)
+    result: dict[str, Any] = {"bin_width": bin_width, "max_depth": max_depth,
+                              "min_count": min_count, "num_pixels": int(np.size(depth_gt)),
+                              "median_error": {}, "coefficients": {}}
+    for name, pred in (("backbone", depth_backbone), ("refined", depth_refined)):
+        centres, medians, counts = metrics.binned_depth_error(
+            pred, depth_gt, valid, bin_width=bin_width, max_depth=max_depth)
+        a, b, c = metrics.fit_quadratic(centres, medians, counts, min_count=min_count)
+        result["centres"] = [float(x) for x in centres]
+        result["counts"] = [int(x) for x in counts]
+        result["median_error"][name] = [None if not np.isfinite(m) else float(m)
+                                        for m in medians]
+        result["coefficients"][name] = {"a": float(a), "b": float(b), "c": float(c)}
+    a_backbone = result["coefficients"]["backbone"]["a"]
+    result["quadratic_ratio"] = (result["coefficients"]["refined"]["a"] / a_backbone
+                                 if a_backbone else None)
+    return result
+
+
+def write_quadratic(analysis: Mapping[str, Any], out_dir: os.PathLike | str, *,
+                    label: str = "SGBM") -> dict[str, pathlib.Path]:
+    """quadratic.json and quadratic.png (the Fig. 2 plot) in `out_dir`."""
+    out_dir = pathlib.Path(out_dir)
+    names = {"backbone": label, "refined": f"{label} + DR"}
+    medians = {names[k]: np.array([np.nan if v is None else v for v in vals], float)
+               for k, vals in analysis["median_error"].items()}
+    coefficients = {names[k]: (v["a"], v["b"], v["c"])
+                    for k, v in analysis["coefficients"].items()}
+    return {
+        "json": write_json(out_dir / "quadratic.json", dict(analysis)),
+        "png": figures.quadratic_plot(out_dir / "quadratic.png", np.array(analysis["centres"]),
+                                      medians, coefficients),
+    }
+
+
+class ShadingRows:
+    """Collects the first `count` images' panels for the Fig. 1 shading figure (an on_image hook).
+
+    Per image: the left image, the shading of the backbone depth, of the refined depth, and of
+    the ground truth (where defined), the three shadings on one shared display stretch.
+    """
+
+    def __init__(self, count: int = 3, *, epsilon: float = 0.05, with_ground_truth: bool = True):
+        self.count, self.epsilon, self.with_ground_truth = count, epsilon, with_ground_truth
+        self.rows: list[tuple[str, list[np.ndarray]]] = []
+
+    def __call__(self, example, prediction, mask) -> None:
+        if len(self.rows) >= self.count:
+            return
+        depths = [prediction["depth_backbone"], prediction["depth"]]
+        if self.with_ground_truth:
+            gt = np.asarray(example["depth_gt"], np.float32)
+            # Unknown truth (0) would draw as a fake edge: fill it from the refined depth.
+            depths.append(np.where(gt > 0, gt, prediction["depth"]))
+        shaded = shading.shading_image(np.stack(depths), epsilon=self.epsilon)
+        shown = np.asarray(shading.normalize_for_display(shaded))
+        name = example["id"].decode() if isinstance(example["id"], bytes) else str(example["id"])
+        self.rows.append((name, [np.asarray(example["left"])] + list(shown)))
+
+    def titles(self, label: str) -> list[str]:
+        titles = ["left image", f"{label} shading", f"{label} + DR shading"]
+        return titles + (["ground-truth shading"] if self.with_ground_truth else [])
+
+
+def write_shading(rows: ShadingRows, out_dir: os.PathLike | str, *, label: str = "SGBM"
+                  ) -> pathlib.Path:
+    """shading.png in `out_dir`."""
+    return figures.shading_panel(pathlib.Path(out_dir) / "shading.png", rows.rows,
+                                 column_titles=rows.titles(label))
