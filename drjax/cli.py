@@ -54,10 +54,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    # `--config.a.b=value` overrides go to commands that declare ACCEPTS_CONFIG_OVERRIDES.
+    args, extra = parser.parse_known_args(argv)
     if args.command is None:
         parser.print_help()
         return 0
+    if extra and not getattr(args._module, "ACCEPTS_CONFIG_OVERRIDES", False):
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    args.config_overrides = extra
     try:
         return int(args._module.run(args) or 0)
     except (DrjaxError, ValueError, FileNotFoundError, PermissionError, IsADirectoryError) as err:

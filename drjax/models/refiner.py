@@ -10,6 +10,15 @@ images while every depth scales by k. So the network never sees metres: it sees
 and predicts a unitless multiplicative residual, so refined depth = Z_a (1 + f) scales by k
 exactly. The additive ablation predicts metres, rescaled by the per-image depth scale so that it
 too is calibration-equivariant.
+
+Extensions beyond the paper (all off by default, so the defaults are the paper's network):
+- `extra_inputs`: e.g. "backbone_valid" tells the network which pixels the backbone matched;
+  without it the network cannot tell good pixels (leave alone) from filled ones (fix).
+- `max_input_depth`: clamps Z_a at a depth in metres before anything else. Near-zero backbone
+  disparities give absurd depths that carry much of the error; the clamp is the one piece that
+  is in metres and so trades exact calibration-equivariance for that gain (None = off).
+- `gate_residual`: a second output channel g and residual = f * sigmoid(g), so the network can
+  learn to switch its correction off where the backbone is right.
 """
 
 from __future__ import annotations
@@ -39,6 +48,8 @@ class DepthRefiner(nn.Module):
       extra_inputs: inputs beyond the paper's (Z_a, I_l, I_r^l), any of EXTRA_INPUTS.
       disparity_scale: pixels that map the disparity input to about 1.
       normalization: U-Net normalisation ("none", "group", "layer").
+      max_input_depth: metres at which Z_a is clamped before refinement; None = no clamp.
+      gate_residual: multiply the residual by a learned per-pixel gate in (0, 1).
     """
 
     features: Sequence[int] = (32, 64, 128, 256)
@@ -46,6 +57,8 @@ class DepthRefiner(nn.Module):
     extra_inputs: Sequence[str] = ()
     disparity_scale: float = 64.0
     normalization: str = "none"
+    max_input_depth: float | None = None
+    gate_residual: bool = False
 
     @nn.compact
     def __call__(
@@ -77,6 +90,8 @@ class DepthRefiner(nn.Module):
             disparity_backbone, focal=per_image(focal), baseline=per_image(baseline),
             doffs=per_image(doffs),
         )
+        if self.max_input_depth is not None:
+            depth_backbone = jnp.minimum(depth_backbone, self.max_input_depth)
         usable = depth_backbone > 0
         log_depth = jnp.log(jnp.where(usable, depth_backbone, 1.0))
         log_centre = _per_image_mean(log_depth, usable)
@@ -103,7 +118,12 @@ class DepthRefiner(nn.Module):
         multiple = 2 ** (len(self.features) - 1)
         pad_h, pad_w = -height % multiple, -width % multiple
         x = jnp.pad(x, ((0, 0), (0, pad_h), (0, pad_w), (0, 0)), mode="edge")
-        out = UNet(self.features, 1, self.normalization)(x)[:, :height, :width, 0]
+        head = UNet(self.features, 2 if self.gate_residual else 1, self.normalization)(x)
+        head = head[:, :height, :width]
+        out = head[..., 0]
+        if self.gate_residual:
+            # Zero-initialised head: gate 0.5 times residual 0, still the identity at init.
+            out = out * nn.sigmoid(head[..., 1])
 
         if self.mode == "additive":
             # Metres, in units of the image's typical depth, so calibration scales it too.

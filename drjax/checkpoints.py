@@ -1,0 +1,142 @@
+"""Orbax checkpoints of a training run, and loading a trained model for inference.
+
+A workdir holds `config.json` (the resolved config, written before the first step) and
+`checkpoints/<step>/` with the train state and the input iterator's position. Orbax writes each
+step to a temporary directory and renames it when complete, so a run killed mid-save leaves no
+step that looks complete; such leftovers are removed when the manager opens.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import tempfile
+
+import orbax.checkpoint as ocp
+
+from drjax import configuration
+from drjax.errors import CheckpointError
+
+CONFIG_NAME = "config.json"
+CHECKPOINT_DIR = "checkpoints"
+_STATE = "state"
+_DATA = "data_iterator"
+
+
+def write_config(workdir, config) -> pathlib.Path:
+    """Writes the resolved config as workdir/config.json atomically (temp file, then rename)."""
+    workdir = pathlib.Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    target = workdir / CONFIG_NAME
+    with tempfile.NamedTemporaryFile("w", dir=workdir, suffix=".tmp", delete=False) as handle:
+        handle.write(configuration.to_json(config))
+    os.replace(handle.name, target)
+    return target
+
+
+def read_config(workdir):
+    """The config saved in `workdir` (a ConfigDict); CheckpointError if there is none."""
+    path = pathlib.Path(workdir) / CONFIG_NAME
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no saved config; is {workdir} a drjax training workdir?")
+    try:
+        return configuration.from_json(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise CheckpointError(f"{path}: saved config is not valid JSON ({err})") from err
+
+
+def _normalised(section) -> dict:
+    return json.loads(json.dumps(section.to_dict() if hasattr(section, "to_dict") else section))
+
+
+def require_same_model(saved_config, config, *, where) -> None:
+    """CheckpointError naming the differing keys if the two configs describe different models."""
+    saved, current = _normalised(saved_config.model), _normalised(config.model)
+    if saved != current:
+        keys = sorted(k for k in set(saved) | set(current) if saved.get(k) != current.get(k))
+        detail = ", ".join(f"model.{k}: saved {saved.get(k)!r} vs {current.get(k)!r}" for k in keys)
+        raise CheckpointError(
+            f"{where}: holds a checkpoint of a different model ({detail}); use another workdir "
+            "or the saved config"
+        )
+
+
+class Checkpointer:
+    """CheckpointManager over workdir/checkpoints: async saves, keep the newest `keep`."""
+
+    def __init__(self, workdir, *, keep: int = 3, async_save: bool = True):
+        self.directory = pathlib.Path(workdir).absolute() / CHECKPOINT_DIR
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=keep, create=True, enable_async_checkpointing=async_save,
+            cleanup_tmp_directories=True,
+        )
+        self.manager = ocp.CheckpointManager(self.directory, options=options)
+
+    def latest_step(self) -> int | None:
+        return self.manager.latest_step()
+
+    def save(self, step: int, state, data_state: dict | None) -> None:
+        args = ocp.args.Composite(**{
+            _STATE: ocp.args.StandardSave(state),
+            _DATA: ocp.args.JsonSave(data_state or {}),
+        })
+        self.manager.save(int(step), args=args, force=True)
+
+    def restore(self, step: int, abstract_state):
+        """(state, data_state) of `step`, arrays laid out as `abstract_state` says."""
+        args = ocp.args.Composite(**{
+            _STATE: ocp.args.StandardRestore(abstract_state),
+            _DATA: ocp.args.JsonRestore(),
+        })
+        try:
+            restored = self.manager.restore(int(step), args=args)
+        except Exception as err:  # orbax/tensorstore raise many types; all mean the same here
+            raise CheckpointError(
+                f"{self.directory / str(step)}: checkpoint is incomplete, corrupt or of another "
+                f"model ({type(err).__name__}: {str(err).splitlines()[0][:200]}); delete this "
+                "step directory to resume from an earlier one"
+            ) from err
+        return restored[_STATE], dict(restored[_DATA] or {})
+
+    def wait(self) -> None:
+        self.manager.wait_until_finished()
+
+    def close(self) -> None:
+        self.manager.wait_until_finished()
+        self.manager.close()
+
+
+def restore_params(workdir, *, sharding=None, config=None):
+    """(params, saved config) of the latest checkpoint in `workdir`, placed by `sharding`
+    (default: the first local device), so it loads on any number of devices.
+
+    With `config`, its model must equal the saved one (CheckpointError otherwise).
+    """
+    import jax
+
+    from drjax import train  # train imports this module; import here to avoid a cycle
+
+    workdir = pathlib.Path(workdir)
+    saved = read_config(workdir)
+    if config is not None:
+        require_same_model(saved, config, where=str(workdir))
+    checkpointer = Checkpointer(workdir, async_save=False)
+    try:
+        step = checkpointer.latest_step()
+        if step is None:
+            raise CheckpointError(f"{checkpointer.directory}: no complete checkpoint found")
+        sharding = sharding or jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+        abstract = train.abstract_train_state(saved, sharding=sharding)
+        state, _ = checkpointer.restore(step, abstract)
+    finally:
+        checkpointer.close()
+    return state.params, saved
+
+
+def load_for_inference(workdir):
+    """(model, params, config) from the latest checkpoint in `workdir`, on the local devices."""
+    from drjax.models import build_model
+
+    params, config = restore_params(workdir)
+    return build_model(config.model), params, config

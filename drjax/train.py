@@ -1,0 +1,304 @@
+"""Training the DR network: a pure, jitted, sharded train step and the loop around it.
+
+`train_step(state, batch) -> (state, metrics)` is one pure function; `make_train_step` binds the
+model and optimiser and jits it over a Mesh(("data",)) with the state donated. The loop
+(`train_and_evaluate`) adds the input pipeline, Orbax checkpoints that resume exactly (state, rng
+and input position), metrics files, a progress bar and the held-out evaluation at the end.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import pathlib
+import tempfile
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from drjax import checkpoints, distributed, train_metrics
+from drjax.errors import DrjaxError, InputError
+from drjax.metrics_writer import JSONL_NAME, MetricsWriter
+from drjax.models import build_model
+from drjax.optim import learning_rate_schedule, make_optimizer
+
+FINAL_METRICS_NAME = "final_metrics.json"
+PRNG_IMPL = "rbg"
+
+
+class TrainState(flax.struct.PyTreeNode):
+    """Everything a resumed run needs besides the input position: step, params, optimiser, rng."""
+
+    step: jax.Array
+    params: Any
+    opt_state: Any
+    rng: jax.Array  # raw uint32 key data, so Orbax stores it as a plain array
+
+
+def example_batch(config, batch_size: int = 1) -> dict:
+    """Zeros shaped like a training batch (for init and shape inference)."""
+    height, width = (int(v) for v in config.data.crop_size)
+    image = np.zeros((batch_size, height, width, 3), np.float32)
+    plane = np.zeros((batch_size, height, width), np.float32)
+    scalar = np.ones((batch_size,), np.float32)
+    batch = {key: plane for key in train_metrics.BATCH_KEYS}
+    batch.update(left=image, right=image, focal=scalar, baseline=scalar, doffs=0 * scalar,
+                 max_disparity=scalar)
+    return batch
+
+
+def init_train_state(model, optimizer, *, seed: int, batch) -> TrainState:
+    """A fresh TrainState (pure): params from `seed`, zero optimiser moments, step 0."""
+    # "rbg" keys (XLA's RngBitGenerator): deterministic for a given program and several times
+    # faster to compile on CPU than threefry, which dominated start-up of small runs.
+    init_key, state_key = jax.random.split(jax.random.key(seed, impl=PRNG_IMPL))
+    params = model.init(init_key, **train_metrics.model_inputs(batch))["params"]
+    return TrainState(
+        step=jnp.zeros((), jnp.int32), params=params, opt_state=optimizer.init(params),
+        rng=jax.random.key_data(state_key),
+    )
+
+
+def train_step(state: TrainState, batch, *, model, optimizer, max_depth: float):
+    """One optimiser step on `batch` (arrays (B, H, W[, 3]) as make_train_iterator yields them).
+
+    Returns:
+      (new state, metrics) with metrics "loss", "depth_error" (m), "epe" (px) of the refined
+      output on this batch, plus "grad_norm" and "learning_rate".
+    """
+    step_rng = jax.random.fold_in(jax.random.wrap_key_data(state.rng, impl=PRNG_IMPL), state.step)
+
+    def loss_fn(params):
+        outputs = model.apply({"params": params}, **train_metrics.model_inputs(batch),
+                              rngs={"dropout": step_rng})
+        scores = train_metrics.score(outputs, batch, mode=model.mode, max_depth=max_depth)
+        return scores["loss"], scores
+
+    grads, scores = jax.grad(loss_fn, has_aux=True)(state.params)
+    updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+    params = optax.apply_updates(state.params, updates)
+    new_state = state.replace(step=state.step + 1, params=params, opt_state=opt_state)
+    return new_state, dict(scores, grad_norm=optax.global_norm(grads))
+
+
+def make_train_step(model, optimizer, *, max_depth: float, mesh, state_sharding):
+    """`train_step` jitted over `mesh`: batch split on "data", state as `state_sharding`
+    (replicated), the input state donated."""
+    step = functools.partial(train_step, model=model, optimizer=optimizer, max_depth=max_depth)
+    return jax.jit(
+        step,
+        in_shardings=(state_sharding, distributed.data_sharding(mesh)),
+        out_shardings=(state_sharding, distributed.replicated_sharding(mesh)),
+        donate_argnums=0,
+    )
+
+
+def abstract_train_state(config, *, sharding):
+    """ShapeDtypeStructs of `config`'s TrainState, each placed by `sharding` (for restores)."""
+    model, optimizer = build_model(config.model), make_optimizer(config.train)
+    init = functools.partial(init_train_state, model, optimizer, seed=0, batch=example_batch(config))
+    shapes = jax.eval_shape(init)
+    return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), shapes)
+
+
+def create_sharded_state(model, optimizer, config, mesh) -> TrainState:
+    """Init through eval_shape, then jit(init, out_shardings=replicated) on the mesh."""
+    init = functools.partial(init_train_state, model, optimizer, seed=int(config.seed),
+                             batch=example_batch(config))
+    shapes = jax.eval_shape(init)
+    shardings = jax.tree.map(lambda _: distributed.replicated_sharding(mesh), shapes)
+    return jax.jit(init, out_shardings=shardings)()
+
+
+def _atomic_write_json(path: pathlib.Path, payload) -> None:
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, suffix=".tmp", delete=False) as handle:
+        json.dump(payload, handle, indent=2, sort_keys=True)
+    os.replace(handle.name, path)
+
+
+def _truncate_metrics_log(workdir: pathlib.Path, last_step: int) -> None:
+    """Drops records logged after the checkpoint a resumed run restarts from."""
+    path = workdir / JSONL_NAME
+    if not path.is_file():
+        return
+    lines = path.read_text(encoding="utf-8").splitlines()
+    kept = [line for line in lines if line.strip() and json.loads(line).get("step", 0) <= last_step]
+    with tempfile.NamedTemporaryFile("w", dir=workdir, suffix=".tmp", delete=False) as handle:
+        handle.write("".join(line + "\n" for line in kept))
+    os.replace(handle.name, path)
+
+
+def _require_batch_keys(batch, config, data_dir) -> None:
+    needed = set(train_metrics.BATCH_KEYS) - {"backbone_valid"}
+    if "backbone_valid" in tuple(config.model.extra_inputs):
+        needed.add("backbone_valid")
+    missing = sorted(needed - set(batch))
+    if missing:
+        raise InputError(f"data set lacks features {missing} that config needs", data_dir)
+
+
+def _host_params(params):
+    """Replicated params as numpy (works when they span processes)."""
+    return jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), params)
+
+
+def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=None) -> dict:
+    """Trains `config` in `workdir` (resuming its latest checkpoint), then scores held-out data.
+
+    Args:
+      config: an ml_collections.ConfigDict (configs/default.py lists the keys).
+      workdir: directory for config.json, checkpoints/, metrics.jsonl, tensorboard/.
+      train_iterator: optional iterator of local batches with get_state()/set_state(); default
+        drjax.data.pipeline.make_train_iterator over config.data.dir.
+      eval_examples: optional callable returning an iterable of held-out examples; default
+        drjax.data.pipeline.iterate_examples(split=config.eval.split).
+
+    Returns:
+      dict of final metrics: the held-out "heldout/..." scores (refined and "_backbone") and
+      the last training step's "train/..." metrics.
+    """
+    workdir = pathlib.Path(workdir)
+    model, optimizer = build_model(config.model), make_optimizer(config.train)
+    mesh = distributed.make_mesh()
+    local_batch = distributed.local_batch_size(
+        int(config.train.batch_size), device_count=jax.device_count(),
+        process_count=jax.process_count(),
+    )
+    is_chief = jax.process_index() == 0
+    steps, every = int(config.train.steps), int(config.train.checkpoint_every)
+    data_dir = _resolve_data_dir(config, workdir) if train_iterator is None else None
+    if train_iterator is None:
+        from drjax.data import pipeline
+
+        train_iterator = pipeline.make_train_iterator(
+            data_dir, batch_size=local_batch, crop_size=tuple(config.data.crop_size),
+            seed=int(config.seed), split=config.data.train_split,
+            folds=tuple(config.data.folds) or None,
+        )
+
+    checkpointer = checkpoints.Checkpointer(workdir, keep=int(config.train.keep_checkpoints))
+    try:
+        latest = checkpointer.latest_step()
+        if latest is not None:
+            checkpoints.require_same_model(checkpoints.read_config(workdir), config,
+                                           where=str(workdir))
+        if is_chief:
+            checkpoints.write_config(workdir, config)
+        state_sharding = distributed.replicated_sharding(mesh)
+        if latest is not None:
+            abstract = abstract_train_state(config, sharding=state_sharding)
+            state, data_state = checkpointer.restore(latest, abstract)
+            if data_state:
+                train_iterator.set_state(data_state)
+            if is_chief:
+                _truncate_metrics_log(workdir, latest)
+        else:
+            state = create_sharded_state(model, optimizer, config, mesh)
+            if config.train.init_from:
+                params, _ = checkpoints.restore_params(
+                    config.train.init_from, sharding=state_sharding, config=config)
+                state = state.replace(params=params)
+        step_fn = make_train_step(model, optimizer, max_depth=float(config.train.max_depth),
+                                  mesh=mesh, state_sharding=state_sharding)
+        last = _run_steps(state, step_fn, train_iterator, checkpointer, config,
+                          workdir=workdir, data_dir=data_dir, mesh=mesh, is_chief=is_chief)
+        state, train_scores = last
+        checkpointer.wait()
+    finally:
+        checkpointer.close()
+
+    result = {f"train/{k}": v for k, v in train_scores.items()}
+    if int(config.eval.max_examples) > 0 and (eval_examples is not None or data_dir):
+        if eval_examples is None:
+            from drjax.data import pipeline
+
+            eval_examples = functools.partial(pipeline.iterate_examples, data_dir,
+                                              split=config.eval.split)
+        heldout = train_metrics.evaluate_heldout(
+            model, _host_params(state.params), eval_examples(),
+            max_depth=float(config.train.max_depth), max_examples=int(config.eval.max_examples),
+        )
+        result.update({f"heldout/{k}": v for k, v in heldout.items()})
+    result["step"] = int(jax.device_get(state.step.addressable_data(0)))
+    if is_chief:
+        with MetricsWriter(workdir) as writer:
+            writer.write(result["step"], {k: v for k, v in result.items() if "/" in k})
+        _atomic_write_json(workdir / FINAL_METRICS_NAME, result)
+    return result
+
+
+def _resolve_data_dir(config, workdir: pathlib.Path) -> str:
+    """config.data.dir, or a synthetic data set prepared once inside the workdir."""
+    if config.data.dir:
+        path = pathlib.Path(config.data.dir)
+        if not path.exists():
+            raise InputError("prepared data set not found (run `drjax prepare` first)", path)
+        return str(path)
+    target = workdir / "data"
+    from drjax.data import prepare
+
+    spec = config.data.auto_prepare
+    if jax.process_index() == 0 and not (target / "dataset_info.json").exists():
+        prepared = prepare.prepare_dataset(
+            spec.source, data_dir=target, backbone=spec.backbone,
+            num_examples=int(spec.num_examples), height=int(spec.height), width=int(spec.width),
+            seed=int(config.seed),
+        )
+        target = pathlib.Path(prepared)
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices("drjax auto-prepare")
+    return str(target)
+
+
+def _run_steps(state, step_fn, iterator, checkpointer, config, *, workdir, data_dir, mesh,
+               is_chief):
+    from tqdm import tqdm
+
+    steps, every = int(config.train.steps), int(config.train.checkpoint_every)
+    log_every = max(1, int(config.train.log_every))
+    schedule = learning_rate_schedule(config.train)
+    start = int(jax.device_get(state.step.addressable_data(0)))
+    scores: dict = {}
+    bar = tqdm(total=steps, initial=start, unit="step", desc="train", dynamic_ncols=True,
+               disable=None if is_chief else True)
+    with MetricsWriter(workdir, enabled=is_chief) as writer, bar:
+        for step in range(start + 1, steps + 1):
+            try:
+                local = next(iterator)
+            except StopIteration:
+                raise InputError(f"training data ran out at step {step}", data_dir) from None
+            if step == start + 1:
+                _require_batch_keys(local, config, data_dir)
+            batch = distributed.global_batch(
+                {k: local[k] for k in train_metrics.BATCH_KEYS if k in local}, mesh)
+            state, metrics = step_fn(state, batch)
+            metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+            if not np.isfinite(metrics["loss"]):
+                raise DrjaxError(
+                    f"non-finite loss ({metrics['loss']}) at step {step}; training stopped "
+                    f"(last checkpoint: step {checkpointer.latest_step()}); try a lower "
+                    "config.train.learning_rate"
+                )
+            scores = metrics
+            if step % log_every == 0 or step == steps:
+                metrics["learning_rate"] = float(schedule(step - 1))
+                writer.write(step, {f"train/{k}": v for k, v in metrics.items()})
+                bar.set_postfix(loss=f"{metrics['loss']:.4f}", refresh=False)
+            if step % every == 0 or step == steps:
+                checkpointer.save(step, state, iterator.get_state())
+            bar.update(1)
+    return state, scores
+
+
+__all__ = [
+    "FINAL_METRICS_NAME", "TrainState", "abstract_train_state", "create_sharded_state",
+    "example_batch", "init_train_state", "learning_rate_schedule", "make_train_step",
+    "train_and_evaluate", "train_step", "DrjaxError",
+]

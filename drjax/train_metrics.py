@@ -1,0 +1,114 @@
+"""What a batch of refined depth scores: the training loss and the metrics logged beside it.
+
+Pure functions of (model outputs, batch); the held-out evaluation after training also lives here
+so that training and evaluation count exactly the same pixels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from drjax import geometry, losses, metrics
+
+# Keys of a training batch (drjax.data.pipeline.make_train_iterator) the train step reads.
+BATCH_KEYS = (
+    "left", "right", "disparity_backbone", "backbone_valid", "disparity_gt", "depth_gt", "valid",
+    "focal", "baseline", "doffs", "max_disparity",
+)
+# An upper bound for evaluation_mask's static check; the per-image bound is applied after.
+_NO_DISPARITY_BOUND = 1e9
+
+
+def model_inputs(batch: Mapping) -> dict:
+    """The DepthRefiner arguments in a batch (B, H, W, ...) as keyword arguments."""
+    return dict(
+        left=batch["left"], right=batch["right"], disparity_backbone=batch["disparity_backbone"],
+        focal=batch["focal"], baseline=batch["baseline"], doffs=batch["doffs"],
+        backbone_valid=batch.get("backbone_valid"),
+    )
+
+
+def training_mask(batch: Mapping, *, max_depth: float) -> jax.Array:
+    """(B, H, W) pixels scored: ground truth known, depth <= max_depth metres, disparity below
+    each image's backbone max_disparity (px)."""
+    mask = losses.evaluation_mask(
+        batch["depth_gt"], batch["disparity_gt"], max_depth=max_depth,
+        max_disparity=_NO_DISPARITY_BOUND,
+    )
+    below = batch["disparity_gt"] < jnp.reshape(batch["max_disparity"], (-1, 1, 1))
+    return mask & below & (batch["valid"] > 0)
+
+
+def score(outputs: Mapping, batch: Mapping, *, mode: str, max_depth: float) -> dict:
+    """Loss, depth error (m) and EPE (px) of the refined depth, means over the batch's images.
+
+    Args:
+      outputs: DepthRefiner outputs, "depth", "residual", "depth_backbone" (B, H, W).
+      batch: the batch they came from.
+      mode: the refinement mode (which loss trains the residual).
+      max_depth: farthest depth scored, metres.
+    """
+    mask = training_mask(batch, max_depth=max_depth)
+    loss = losses.depth_loss(
+        outputs["residual"], outputs["depth_backbone"], batch["depth_gt"], mask, mode=mode
+    )
+    per_image = lambda v: jnp.reshape(v, (-1, 1, 1))  # noqa: E731
+    disparity = geometry.depth_to_disparity(
+        outputs["depth"], focal=per_image(batch["focal"]), baseline=per_image(batch["baseline"]),
+        doffs=per_image(batch["doffs"]),
+    )
+    return {
+        "loss": loss,
+        "depth_error": jnp.mean(metrics.depth_error(outputs["depth"], batch["depth_gt"], mask)),
+        "epe": jnp.mean(metrics.end_point_error(disparity, batch["disparity_gt"], mask)),
+    }
+
+
+def _example_to_batch(example: Mapping) -> dict:
+    batch = {}
+    for key in BATCH_KEYS:
+        value = np.asarray(example[key]) if key in example else None
+        if value is None:
+            continue
+        if key in ("left", "right"):
+            value = value.astype(np.float32) / (255.0 if value.dtype == np.uint8 else 1.0)
+        batch[key] = value.astype(np.float32)[None]
+    return batch
+
+
+def evaluate_heldout(
+    model, params, examples: Iterable[Mapping], *, max_depth: float, max_examples: int
+) -> dict:
+    """Mean per-image loss, depth error and EPE of the refined depth and of the backbone alone
+    (identity refinement, keys suffixed "_backbone") over up to `max_examples` full-size
+    examples (drjax.data.pipeline.iterate_examples)."""
+
+    @jax.jit
+    def both(params, batch):
+        outputs = model.apply({"params": params}, **model_inputs(batch))
+        # The backbone as it came (no clamp): what the refinement has to beat.
+        per_image = lambda v: jnp.reshape(v, (-1, 1, 1))  # noqa: E731
+        raw = geometry.disparity_to_depth(
+            batch["disparity_backbone"], focal=per_image(batch["focal"]),
+            baseline=per_image(batch["baseline"]), doffs=per_image(batch["doffs"]),
+        )
+        identity = {"depth": raw, "depth_backbone": raw, "residual": jnp.zeros_like(raw)}
+        refined = score(outputs, batch, mode=model.mode, max_depth=max_depth)
+        backbone = score(identity, batch, mode=model.mode, max_depth=max_depth)
+        return {**refined, **{f"{k}_backbone": v for k, v in backbone.items()}}
+
+    totals: dict[str, float] = {}
+    count = 0
+    for example in examples:
+        if count >= max_examples:
+            break
+        for name, value in jax.device_get(both(params, _example_to_batch(example))).items():
+            totals[name] = totals.get(name, 0.0) + float(value)
+        count += 1
+    result = {name: total / max(count, 1) for name, total in totals.items()}
+    result["num_examples"] = count
+    return result

@@ -1,0 +1,95 @@
+"""The DR network: identity at init, calibration-equivariance, the extensions, build_model."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from drjax.errors import ConfigError
+from drjax.models import build_model
+
+H, W = 24, 40
+# XLA RngBitGenerator keys compile far faster on CPU than threefry ones.
+KEY = jax.random.key(0, impl="rbg")
+
+
+def _scene(seed=0, batch=2):
+    rng = np.random.default_rng(seed)
+    left = rng.uniform(0, 1, (batch, H, W, 3)).astype(np.float32)
+    disparity = rng.uniform(3.0, 20.0, (batch, H, W)).astype(np.float32)
+    valid = (rng.uniform(size=(batch, H, W)) > 0.3).astype(np.float32)
+    return dict(left=left, right=np.roll(left, -2, axis=2), disparity_backbone=disparity,
+                focal=np.full((batch,), 700.0, np.float32),
+                baseline=np.full((batch,), 0.5, np.float32),
+                doffs=np.zeros((batch,), np.float32), backbone_valid=valid)
+
+
+def _perturbed_params(model, inputs, seed=1):
+    """Random non-zero parameters everywhere (the head too), like a trained network."""
+    shapes = jax.eval_shape(model.init, KEY, **inputs)["params"]
+    rng = np.random.default_rng(seed)
+    return jax.tree.map(lambda s: rng.normal(0, 0.15, s.shape).astype(np.float32), shapes)
+
+
+@pytest.mark.parametrize("extra, size", [
+    ({}, (H, W)),
+    # Every extension at once, at a size the 3-level U-Net must pad.
+    ({"extra_inputs": ("backbone_valid", "disparity"), "gate_residual": True,
+      "max_input_depth": 150.0, "mode": "additive", "features": (4, 8, 8)}, (21, 37)),
+])
+def test_untrained_model_returns_backbone_depth(extra, size):
+    model = build_model({"features": (4, 8), **extra})
+    inputs = {k: (v[:, : size[0], : size[1]] if np.ndim(v) >= 3 else v) for k, v in _scene().items()}
+    out = jax.jit(model.apply)(jax.jit(model.init)(KEY, **inputs), **inputs)
+    assert out["depth"].shape == (2, *size)
+    np.testing.assert_array_equal(out["residual"], 0.0)
+    np.testing.assert_array_equal(out["depth"], out["depth_backbone"])
+
+
+@pytest.mark.parametrize("mode", ["multiplicative", "additive"])
+@pytest.mark.parametrize("k", [0.25, 3.0])
+def test_refined_depth_scales_exactly_with_focal_times_baseline(mode, k):
+    model = build_model({"features": (4, 8), "mode": mode, "extra_inputs": ("backbone_valid",),
+                         "gate_residual": True})
+    inputs = _scene()
+    params = _perturbed_params(model, inputs)
+    base = jax.jit(model.apply)({"params": params}, **inputs)
+    # Same images and disparities; baseline (so focal * baseline) times k: every depth times k.
+    scaled = jax.jit(model.apply)({"params": params}, **dict(inputs, baseline=inputs["baseline"] * k))
+    assert float(jnp.max(jnp.abs(base["residual"]))) > 1e-3  # the network really acts
+    np.testing.assert_allclose(scaled["depth"], k * base["depth"], rtol=2e-5, atol=1e-6)
+    assert not np.allclose(base["depth"], base["depth_backbone"], rtol=1e-3)
+
+
+def test_clamp_limits_backbone_depth_and_gate_bounds_residual():
+    inputs = _scene()
+    inputs["disparity_backbone"][:, :4] = 0.5  # 700 m at f 700 px, b 0.5 m
+    model = build_model({"features": (4, 8), "max_input_depth": 150.0, "gate_residual": True})
+    params = _perturbed_params(model, inputs)
+    out = jax.jit(model.apply)({"params": params}, **inputs)
+    assert float(out["depth_backbone"].max()) == pytest.approx(150.0)
+    assert float(out["depth_backbone"][:, 4:].max()) < 150.0
+    plain = build_model({"features": (4, 8), "gate_residual": True})
+    far = jax.jit(plain.apply)({"params": params}, **inputs)["depth_backbone"]
+    assert float(far.max()) == pytest.approx(700.0, rel=1e-5)
+
+
+def test_backbone_valid_input_is_used():
+    model = build_model({"features": (4, 8), "extra_inputs": ("backbone_valid",)})
+    inputs = _scene()
+    params = _perturbed_params(model, inputs)
+    a = jax.jit(model.apply)({"params": params}, **inputs)["depth"]
+    b = jax.jit(model.apply)({"params": params}, **dict(inputs, backbone_valid=1 - inputs["backbone_valid"]))["depth"]
+    assert float(jnp.max(jnp.abs(a - b))) > 1e-4
+
+
+@pytest.mark.parametrize("config, message", [
+    ({"features": (4,), "bogus": 1}, "unknown keys ['bogus']"),
+    ({"extra_inputs": ("confidence",)}, "extra_inputs ['confidence'] unknown"),
+    ({"mode": "exponential"}, "config.model.mode must be one of"),
+    ({"max_input_depth": -1.0}, "max_input_depth must be > 0"),
+    ({"normalization": "batch"}, "normalization must be one of"),
+])
+def test_build_model_rejects_bad_config(config, message):
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        build_model(config)
