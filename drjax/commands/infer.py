@@ -1,0 +1,88 @@
+"""`drjax infer`: refined depth, point clouds and previews for your own stereo pairs."""
+
+from __future__ import annotations
+
+import sys
+
+FORMAT_HELP = "comma-separated output formats (default: all): npy,png16,pfm,ply,preview"
+
+
+def configure(parser):
+    parser.add_argument("--checkpoint", required=True, help="training workdir (drjax train --workdir)")
+    parser.add_argument("--left", required=True, help="glob of left images, e.g. 'scenes/*/im0.png'")
+    parser.add_argument("--right", required=True, help="glob of right images, matched to the left ones")
+    calib = parser.add_argument_group("calibration (a file, or --focal and --baseline)")
+    calib.add_argument("--calib", help="KITTI calib_cam_to_cam.txt or Middlebury calib.txt "
+                       "(a glob with wildcards gives one file per pair)")
+    calib.add_argument("--focal", type=float, help="focal length, pixels")
+    calib.add_argument("--baseline", type=float, help="baseline, metres")
+    calib.add_argument("--doffs", type=float, default=0.0, help="principal-point offset, pixels")
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--disparity", help="glob of backbone disparity maps (.pfm, .npy, KITTI .png)")
+    source.add_argument("--backbone", choices=["sgbm"], default=None,
+                        help="compute the backbone disparity (default when --disparity is absent)")
+    parser.add_argument("--max-disparity", type=int, default=None,
+                        help="SGBM search range in pixels (default: the calibration's ndisp or 128)")
+    parser.add_argument("--out", required=True, help="output folder (created if missing)")
+    parser.add_argument("--format", default=",".join(["npy", "png16", "pfm", "ply", "preview"]),
+                        help=FORMAT_HELP)
+    parser.add_argument("--save-backbone", action="store_true",
+                        help="also write the backbone's depth as STEM.backbone.npy")
+    parser.add_argument("--batch-size", type=int, default=None,
+                        help="pairs per step (default: one per device)")
+    parser.add_argument("--fail-fast", action="store_true",
+                        help="stop at the first unusable pair instead of skipping it")
+    parser.add_argument("--skip-existing", action="store_true",
+                        help="keep pairs whose outputs all exist (resume an interrupted run)")
+
+
+def _camera(args):
+    from drjax import infer
+    from drjax.errors import InputError
+    from drjax.geometry import Calibration
+
+    if args.calib and (args.focal is not None or args.baseline is not None):
+        raise InputError("give either --calib or --focal/--baseline, not both")
+    if args.calib:
+        import glob
+
+        return None if glob.has_magic(args.calib) else infer.read_camera(args.calib)
+    if args.focal is None or args.baseline is None:
+        raise InputError("a calibration is needed: --calib FILE, or --focal F --baseline B")
+    return infer.CameraInfo(Calibration(args.focal, args.baseline, args.doffs),
+                            max_disparity=args.max_disparity)
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from drjax import infer, writers
+
+    formats = writers.check_formats([f.strip() for f in args.format.split(",") if f.strip()])
+    camera = _camera(args)
+    pairs, skipped = infer.match_pairs(args.left, args.right, disparity=args.disparity,
+                                       calibration=args.calib)
+    infer.prepare_output_dir(args.out)  # fail before the model loads
+
+    from drjax.checkpoints import load_for_inference
+
+    model, params, _ = load_for_inference(args.checkpoint)
+    refiner = infer.BatchRefiner(model, params, batch_size=args.batch_size)
+    backbone = None
+    if args.max_disparity:
+        from drjax.backbones import make_backbone
+
+        backbone = make_backbone("sgbm", num_disparities=-(-args.max_disparity // 16) * 16)
+    with tqdm(total=len(pairs), unit="pair", desc="drjax infer", disable=None,
+              file=sys.stderr) as bar:
+        report = infer.infer_files(
+            pairs, refiner=refiner, camera=camera, out_dir=args.out, formats_=formats,
+            save_backbone=args.save_backbone, backbone=backbone, fail_fast=args.fail_fast,
+            skip_existing=args.skip_existing, skipped=skipped, on_progress=bar.update,
+        )
+    for problem in report.skipped:
+        print(f"drjax infer: skipped {problem.name}: {problem.reason}", file=sys.stderr)
+    kept = f", kept {len(report.kept)} finished earlier" if report.kept else ""
+    print(f"wrote {len(report.written)} pair(s) ({', '.join(formats)}) to {report.out_dir}{kept}"
+          f"; skipped {len(report.skipped)}")
+    return 1 if report.skipped else 0

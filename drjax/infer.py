@@ -1,0 +1,441 @@
+"""Batch inference: refined depth for stereo pairs on disk, from a checkpoint.
+
+The flow per pair: match files (left, right, optional disparity and calibration) -> read and check
+them -> backbone disparity (SGBM or a file, holes filled) -> batch with pairs of the same
+*bucket* shape -> the refiner on every local device -> crop back -> write each output format.
+
+Bucketing: a jitted function compiles once per input shape, so images are padded up to one of a
+few sizes (about four per octave: a side n in [2^k, 2^(k+1)) is rounded up to a multiple of
+2^(k-2)) and the batch is always full (the last pair repeated), so a folder of mixed sizes costs
+a handful of compilations. Padding repeats the image edge and marks the padded disparity
+invalid (0), so padded pixels are left out of the network's per-image normalisation.
+
+A pair that cannot be used (a left without its right, unreadable image, mismatched sizes, bad
+disparity or calibration) is reported by name and skipped; `fail_fast` stops at the first one.
+Outputs are written atomically (see `drjax.writers`), so a killed run leaves no file that looks
+complete but is not, and a rerun simply rewrites (or with `skip_existing` keeps) finished pairs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import glob
+import os
+import pathlib
+import re
+import tempfile
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from drjax import writers
+from drjax.data import formats
+from drjax.errors import DrjaxError, InputError
+from drjax.geometry import Calibration
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+DEFAULT_MAX_DISPARITY = 128
+
+
+# --- matching files into pairs ----------------------------------------------------------------
+
+
+def _glob_to_regex(pattern: str) -> re.Pattern:
+    """A regex matching what glob(pattern) matches, with one capture group per wildcard."""
+    parts, i = [], 0
+    while i < len(pattern):
+        if pattern.startswith("**", i):
+            parts.append("(.*)")
+            i += 2
+            continue
+        char = pattern[i]
+        if char == "*":
+            parts.append("([^/]*)")
+        elif char == "?":
+            parts.append("([^/])")
+        elif char == "[" and "]" in pattern[i + 2 :]:
+            end = pattern.index("]", i + 2)
+            body = pattern[i + 1 : end]
+            body = "^" + body[1:] if body.startswith("!") else body
+            parts.append(f"([{body}])")
+            i = end
+        else:
+            parts.append(re.escape(char))
+        i += 1
+    return re.compile("".join(parts) + r"\Z")
+
+
+def _output_stem(pattern: str, path: str) -> str:
+    """The path components the pattern's wildcards matched ("*/imL.png" -> the scene folder),
+    without a file suffix, joined by "_"; the file stem when the pattern has no wildcard."""
+    pattern_parts, path_parts = pathlib.PurePath(pattern).parts, pathlib.PurePath(path).parts
+    magic = [i for i, part in enumerate(pattern_parts) if glob.has_magic(part)]
+    if not magic:
+        return pathlib.PurePath(path).stem
+    fixed_tail = len(pattern_parts) - 1 - magic[-1]
+    parts = list(path_parts[magic[0] : len(path_parts) - fixed_tail])
+    if parts and fixed_tail == 0:
+        parts[-1] = os.path.splitext(parts[-1])[0]
+    return "_".join(p for p in parts if p) or pathlib.PurePath(path).stem
+
+
+def _expand(pattern: str, what: str) -> dict[str, tuple[pathlib.Path, str]]:
+    """Files matching `pattern` as {key: (path, output stem)}; the key is what the wildcards
+    matched ("left_*.png" and "right_*.png" both key "left_007.png" and "right_007.png" by 007)."""
+    paths = sorted(p for p in glob.glob(pattern, recursive=True) if os.path.isfile(p))
+    if not paths:
+        raise InputError(f"no {what} files match this pattern", pattern)
+    regex = _glob_to_regex(pattern)
+    keys = {}
+    for path in paths:
+        match = regex.match(path)
+        captured = "_".join(g for g in match.groups() if g) if match else ""
+        key = captured.replace(os.sep, "_") or pathlib.Path(path).stem
+        if key.lower().endswith(IMAGE_SUFFIXES + (".pfm", ".npy", ".txt")):
+            key = os.path.splitext(key)[0]
+        keys[key] = (pathlib.Path(path), _output_stem(pattern, path))
+    if len(keys) < len(paths) or len({stem for _, stem in keys.values()}) < len(paths):
+        # Wildcards did not tell the files apart: key and name them by their whole path.
+        whole = lambda p: str(pathlib.Path(p).with_suffix("")).strip(os.sep).replace(os.sep, "_")  # noqa: E731
+        keys = {whole(p): (pathlib.Path(p), whole(p)) for p in paths}
+    return keys
+
+
+def _align(keys: dict, other: dict) -> dict:
+    """`other` re-keyed to `keys`: by equal keys, or by sorted order when no key is shared."""
+    if set(keys) & set(other) or len(keys) != len(other):
+        return other
+    return dict(zip(sorted(keys), (other[k] for k in sorted(other))))
+
+
+@dataclasses.dataclass(frozen=True)
+class PairFiles:
+    """The files of one stereo pair; `stem` names its outputs."""
+
+    stem: str
+    left: pathlib.Path
+    right: pathlib.Path
+    disparity: pathlib.Path | None = None
+    calibration: pathlib.Path | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Skipped:
+    name: str
+    reason: str
+
+
+def match_pairs(
+    left: str, right: str, *, disparity: str | None = None, calibration: str | None = None
+) -> tuple[list[PairFiles], list[Skipped]]:
+    """Matches the files of the glob patterns into pairs.
+
+    Files are keyed by what the patterns' wildcards matched ("scenes/*/im0.png" keys by scene,
+    "left/*.png" by file name); left and right with equal keys pair up, and when the two sets
+    share no key at all but have equal sizes they pair in sorted order. The disparity and
+    calibration patterns are matched to the left images the same way; a calibration pattern
+    without wildcards is one file for every pair (it is then not returned per pair).
+
+    Returns:
+      (pairs, skipped): the complete pairs in sorted order, and the files that have no partner
+      (e.g. "left without its right") by name.
+    """
+    lefts = _expand(left, "left image")
+    rights = _align(lefts, _expand(right, "right image"))
+    extras = {}
+    for name, pattern in (("disparity", disparity), ("calibration", calibration)):
+        if pattern and not (name == "calibration" and not glob.has_magic(pattern)):
+            extras[name] = _align(lefts, _expand(pattern, name))
+    pairs, skipped = [], []
+    for key in sorted(lefts, key=lambda k: lefts[k][1]):
+        path, stem = lefts[key]
+        missing = [n for n, files in [("right image", rights), *extras.items()] if key not in files]
+        if missing:
+            skipped.append(Skipped(stem, f"{path}: left image without its {' and '.join(missing)}"))
+            continue
+        found = {n: files[key][0] for n, files in extras.items()}
+        pairs.append(PairFiles(stem, path, rights[key][0], **found))
+    for key in sorted(set(rights) - set(lefts)):
+        path, stem = rights[key]
+        skipped.append(Skipped(stem, f"{path}: right image without its left image"))
+    return pairs, skipped
+
+
+# --- reading one pair ---------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraInfo:
+    """A calibration plus what the point cloud and the backbone need from the file."""
+
+    calibration: Calibration
+    principal_point: tuple[float, float] | None = None
+    max_disparity: float | None = None
+    size: tuple[int, int] | None = None  # (height, width) the calibration was made for
+
+
+def read_camera(path) -> CameraInfo:
+    """KITTI calib_cam_to_cam.txt or Middlebury calib.txt, detected from the content."""
+    text = pathlib.Path(path).read_bytes().decode("utf-8", errors="replace") if os.path.isfile(path) else ""
+    if "cam0" in text and "P_rect_" not in text:
+        calib = formats.read_middlebury_calibration(path)
+        size = (calib.height, calib.width) if calib.height and calib.width else None
+        return CameraInfo(
+            calib.calibration, (float(calib.cam0[0, 2]), float(calib.cam0[1, 2])), calib.ndisp, size
+        )
+    return CameraInfo(formats.read_calibration_file(path))
+
+
+@dataclasses.dataclass
+class PreparedPair:
+    """Arrays of one pair, ready for the network (all (H, W[, 3]), images uint8 RGB)."""
+
+    stem: str
+    left: np.ndarray
+    right: np.ndarray
+    disparity: np.ndarray  # px, filled: > 0 everywhere
+    backbone_valid: np.ndarray  # uint8
+    camera: CameraInfo
+
+
+def read_disparity(path) -> np.ndarray:
+    """A backbone disparity map (H, W) float32 px from .pfm, .npy or KITTI 16-bit .png."""
+    suffix = pathlib.Path(path).suffix.lower()
+    if suffix == ".pfm":
+        disparity = formats.read_pfm(path)
+    elif suffix == ".png":
+        disparity = formats.read_kitti_disparity(path)[0]
+    elif suffix == ".npy":
+        try:
+            disparity = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as err:
+            raise InputError(f"cannot read the .npy disparity: {err}", path) from None
+    else:
+        raise InputError("unknown disparity format (use .pfm, .npy or KITTI 16-bit .png)", path)
+    if disparity.ndim != 2:
+        raise InputError(f"disparity must be a single-channel (H, W) map, got {disparity.shape}", path)
+    if not np.isfinite(disparity).any() or not (disparity > 0).any():
+        raise InputError("disparity has no positive finite value", path)
+    return disparity.astype(np.float32)
+
+
+def prepare_pair(files: PairFiles, camera: CameraInfo | None, *, backbone=None) -> PreparedPair:
+    """Reads and checks one pair; raises InputError naming the file and the problem."""
+    from drjax.backbones import fill_invalid_along_rows, make_backbone
+
+    left, right = formats.read_rgb(files.left), formats.read_rgb(files.right)
+    if left.shape != right.shape:
+        raise InputError(
+            f"left is {left.shape[1]}x{left.shape[0]} but right {files.right} is "
+            f"{right.shape[1]}x{right.shape[0]} (W x H); a rectified pair has one size",
+            files.left,
+        )
+    if files.calibration is not None:
+        camera = read_camera(files.calibration)
+    if camera is None:
+        raise InputError("no calibration for this pair", files.left)
+    if camera.size is not None and camera.size != left.shape[:2]:
+        raise InputError(
+            f"calibration is for {camera.size[1]}x{camera.size[0]} images, the pair is "
+            f"{left.shape[1]}x{left.shape[0]}",
+            files.calibration or files.left,
+        )
+    if files.disparity is not None:
+        raw = read_disparity(files.disparity)
+        if raw.shape != left.shape[:2]:
+            raise InputError(f"disparity is {raw.shape[1]}x{raw.shape[0]}, the images are "
+                             f"{left.shape[1]}x{left.shape[0]} (W x H)", files.disparity)
+        valid = np.isfinite(raw) & (raw > 0)
+        disparity = fill_invalid_along_rows(raw, valid)
+    else:
+        if backbone is None:
+            limit = camera.max_disparity or DEFAULT_MAX_DISPARITY
+            backbone = make_backbone("sgbm", num_disparities=int(-(-limit // 16) * 16))
+        disparity, valid = backbone(left, right, camera.calibration)
+    return PreparedPair(files.stem, left, right, disparity, np.asarray(valid, np.uint8), camera)
+
+
+# --- the batched network ----------------------------------------------------------------------
+
+
+def bucket_size(n: int, *, multiple: int = 1) -> int:
+    """n rounded up to a multiple of 2^(floor(log2 n) - 2) (and of `multiple`): ~4 sizes/octave."""
+    step = max(multiple, 2 ** max(0, n.bit_length() - 3))
+    step = int(np.lcm(step, multiple))
+    return -(-n // step) * step
+
+
+def _refine(model, params, batch):
+    """(refined depth, backbone depth) (B, H, W) metres; the backbone depth is not clamped."""
+    from drjax import geometry
+
+    out = model.apply(
+        {"params": params}, batch["left"], batch["right"], batch["disparity"], batch["focal"],
+        batch["baseline"], batch["doffs"], backbone_valid=batch["backbone_valid"],
+    )
+    per_image = lambda v: v[:, None, None]  # noqa: E731
+    backbone_depth = geometry.disparity_to_depth(
+        batch["disparity"], focal=per_image(batch["focal"]), baseline=per_image(batch["baseline"]),
+        doffs=per_image(batch["doffs"]),
+    )
+    return out["depth"], backbone_depth
+
+
+class BatchRefiner:
+    """A DepthRefiner and its parameters on every local device, fed batches of a fixed size.
+
+    The batch is split over a one-axis device mesh; `batch_size` is rounded up to a multiple of
+    the device count (default: one pair per device).
+    """
+
+    def __init__(self, model, params, *, batch_size: int | None = None):
+        """`params` is the parameter tree as `drjax.checkpoints.load_for_inference` returns it
+        (without the outer {"params": ...})."""
+        import jax
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        devices = jax.local_devices()
+        mesh = Mesh(np.asarray(devices), ("data",))
+        count = len(devices)
+        self.batch_size = -(-(batch_size or count) // count) * count
+        replicated = NamedSharding(mesh, PartitionSpec())
+        batched = NamedSharding(mesh, PartitionSpec("data"))
+        self.params = jax.device_put(params, replicated)
+        self.multiple = 2 ** (len(model.features) - 1)
+        self._apply = jax.jit(
+            functools.partial(_refine, model), in_shardings=(replicated, batched),
+            out_shardings=batched,
+        )
+
+    def bucket(self, shape: tuple[int, int]) -> tuple[int, int]:
+        return tuple(bucket_size(int(n), multiple=self.multiple) for n in shape)
+
+    def __call__(self, pairs: Sequence[PreparedPair]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(refined depth, backbone depth), each (H, W) metres, for up to `batch_size` pairs."""
+        if not 0 < len(pairs) <= self.batch_size:
+            raise ValueError(f"give 1 to {self.batch_size} pairs, got {len(pairs)}")
+        height, width = self.bucket(max((p.left.shape[:2] for p in pairs)))
+        if any(self.bucket(p.left.shape[:2]) != (height, width) for p in pairs):
+            raise ValueError("all pairs of a batch must share a bucket shape")
+        filled = list(pairs) + [pairs[-1]] * (self.batch_size - len(pairs))
+
+        def padded(name, mode, scale=1.0):
+            arrays = []
+            for p in filled:
+                value = np.asarray(getattr(p, name), np.float32) * scale
+                pad = [(0, height - value.shape[0]), (0, width - value.shape[1])]
+                pad += [(0, 0)] * (value.ndim - 2)
+                arrays.append(np.pad(value, pad, mode=mode))
+            return np.stack(arrays)
+
+        def per_pair(field):
+            return np.asarray([getattr(p.camera.calibration, field) for p in filled], np.float32)
+
+        batch = {
+            "left": padded("left", "edge", 1 / 255),
+            "right": padded("right", "edge", 1 / 255),
+            "disparity": padded("disparity", "constant"),
+            "backbone_valid": padded("backbone_valid", "constant"),
+            "focal": per_pair("focal"), "baseline": per_pair("baseline"), "doffs": per_pair("doffs"),
+        }
+        depth, backbone_depth = (np.asarray(a) for a in self._apply(self.params, batch))
+        return [
+            (depth[i, :h, :w], backbone_depth[i, :h, :w])
+            for i, (h, w) in enumerate(p.left.shape[:2] for p in pairs)
+        ]
+
+
+# --- the whole run ----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class InferenceReport:
+    out_dir: pathlib.Path
+    written: list[str] = dataclasses.field(default_factory=list)
+    skipped: list[Skipped] = dataclasses.field(default_factory=list)
+    kept: list[str] = dataclasses.field(default_factory=list)  # finished by an earlier run
+
+
+def prepare_output_dir(out_dir) -> pathlib.Path:
+    """Creates `out_dir`, checks it is writable and removes a killed run's temporaries."""
+    out_dir = pathlib.Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        handle, probe = tempfile.mkstemp(prefix=".drjax-write-test.", suffix=".tmp", dir=out_dir)
+        os.close(handle)
+        os.unlink(probe)
+    except OSError as err:
+        raise InputError(f"output folder is not writable ({err.strerror or err})", out_dir) from None
+    writers.remove_stale_temporaries(out_dir)
+    return out_dir
+
+
+def infer_files(
+    pairs: Sequence[PairFiles],
+    *,
+    refiner: BatchRefiner,
+    camera: CameraInfo | None,
+    out_dir,
+    formats_: Sequence[str] = writers.FORMATS,
+    save_backbone: bool = False,
+    backbone=None,
+    fail_fast: bool = False,
+    skip_existing: bool = False,
+    skipped: Sequence[Skipped] = (),
+    on_progress: Callable[[int], None] | None = None,
+) -> InferenceReport:
+    """Refines every pair and writes `formats_` into `out_dir` (see `drjax.writers`).
+
+    Args:
+      pairs: from `match_pairs`.
+      refiner: the network on the devices.
+      camera: the calibration for pairs without their own calibration file.
+      backbone: a `drjax.backbones` callable for pairs without a disparity file (SGBM sized
+        from the calibration's max disparity when None).
+      fail_fast: raise at the first unusable pair instead of skipping it.
+      skip_existing: keep pairs whose every output already exists (resume a killed run).
+      skipped: problems found earlier (by `match_pairs`), carried into the report.
+
+    Returns:
+      The report: stems written, kept, and skipped with the reason.
+    """
+    formats_ = writers.check_formats(formats_)
+    if fail_fast and skipped:
+        raise InputError(skipped[0].reason)
+    report = InferenceReport(prepare_output_dir(out_dir), skipped=list(skipped))
+    pending: dict[tuple[int, int], list[PreparedPair]] = {}
+    tick = on_progress or (lambda n: None)
+
+    def flush(shape):
+        group = pending.pop(shape)
+        for pair, (depth, backbone_depth) in zip(group, refiner(group)):
+            writers.write_depth_outputs(
+                report.out_dir, pair.stem, depth, formats=formats_, image=pair.left,
+                focal=pair.camera.calibration.focal, principal_point=pair.camera.principal_point,
+                backbone_depth=backbone_depth if save_backbone else None,
+            )
+            report.written.append(pair.stem)
+        tick(len(group))
+
+    for files in pairs:
+        wanted = writers.output_paths(report.out_dir, files.stem, formats_)
+        if skip_existing and all(p.exists() for p in wanted):
+            report.kept.append(files.stem)
+            tick(1)
+            continue
+        try:
+            pair = prepare_pair(files, camera, backbone=backbone)
+        except (DrjaxError, ValueError, OSError) as err:
+            if fail_fast:
+                raise
+            report.skipped.append(Skipped(files.stem, str(err)))
+            tick(1)
+            continue
+        shape = refiner.bucket(pair.left.shape[:2])
+        pending.setdefault(shape, []).append(pair)
+        if len(pending[shape]) == refiner.batch_size:
+            flush(shape)
+    for shape in list(pending):
+        flush(shape)
+    return report
