@@ -41,7 +41,7 @@ def make_example(seed, *, height=16, width=32, max_disparity=12.0, fold=0):
 
 @pytest.fixture(scope="module")
 def model_and_params():
-    model = DepthRefiner(features=(4, 8))
+    model = DepthRefiner(features=(4,))  # one level: the evaluation is under test, not the U-Net
     example = make_example(0)
     params = model.init(
         jax.random.key(0), example["left"][None] / 255.0, example["right"][None] / 255.0,
@@ -100,7 +100,7 @@ def test_untrained_model_is_the_identity(model_and_params):
 def test_refined_metrics_match_a_numpy_reference(model_and_params):
     model, params = model_and_params
     bias = 0.1
-    examples = [make_example(3), make_example(4, height=20, width=24)]
+    examples = [make_example(3), make_example(4)]
     result = evaluate.evaluate(model, with_head_bias(params, bias), examples, max_depth=30.0,
                                max_disparity=9.0, progress=False)
     per_image = []

@@ -1,0 +1,119 @@
+"""drjax.experiments: the analyses on known numbers, and the commands end to end on tiny data."""
+
+import json
+
+import numpy as np
+import pytest
+
+from drjax import evaluate
+from drjax.errors import InputError
+from drjax.experiments import ablation, analysis, crosscal, kfold, results
+
+
+def summary(backbone, refined):
+    return {"backbone": dict(zip(evaluate.METRIC_NAMES, backbone)),
+            "refined": dict(zip(evaluate.METRIC_NAMES, refined)),
+            "num_images": 2, "protocol": {"max_depth": 100.0, "max_disparity": 128.0}}
+
+
+def test_quadratic_analysis_recovers_the_coefficients():
+    rng = np.random.default_rng(0)
+    depth_gt = rng.uniform(0.0, 60.0, 200_000)
+    sign = rng.choice([-1.0, 1.0], depth_gt.size)
+    backbone = depth_gt + sign * 0.01 * depth_gt**2
+    refined = depth_gt + sign * (0.002 * depth_gt**2 + 0.1)
+    result = analysis.quadratic_analysis(depth_gt, backbone, refined, max_depth=60.0)
+    assert len(result["centres"]) == 60 and result["centres"][0] == 0.5
+    assert sum(result["counts"]) == depth_gt.size
+    assert result["coefficients"]["backbone"]["a"] == pytest.approx(0.01, rel=0.02)
+    assert result["coefficients"]["refined"]["a"] == pytest.approx(0.002, rel=0.05)
+    assert result["coefficients"]["refined"]["c"] == pytest.approx(0.1, abs=0.02)
+    assert result["quadratic_ratio"] == pytest.approx(0.2, rel=0.06)
+    json.dumps(result, allow_nan=False)  # JSON-clean: no NaN anywhere
+
+
+def test_quadratic_empty_bins_are_null_and_skipped(tmp_path):
+    depth_gt = np.concatenate([np.full(50, 2.5), np.full(50, 5.5), np.full(50, 9.5)])
+    backbone = depth_gt + 0.1 * depth_gt
+    result = analysis.quadratic_analysis(depth_gt, backbone, depth_gt + 0.01, max_depth=10.0)
+    assert result["median_error"]["backbone"][0] is None  # 0-1 m holds no pixel
+    assert result["median_error"]["backbone"][2] == pytest.approx(0.25)
+    paths = analysis.write_quadratic(result, tmp_path, label="SGBM")
+    assert json.loads(paths["json"].read_text())["counts"][5] == 50
+    assert paths["png"].read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ValueError, match="3 non-empty bins"):
+        analysis.quadratic_analysis(depth_gt, backbone, backbone, max_depth=10.0, min_count=60)
+
+
+def test_pixel_pool_and_shading_rows():
+    depth = np.full((8, 12), 30.0, np.float32)
+    depth[:, 6:] = 60.0
+    example = {"id": b"scene", "left": np.zeros((8, 12, 3), np.uint8), "depth_gt": depth}
+    prediction = {"depth_backbone": depth + 1.0, "depth": depth * 0.5}
+    mask = np.zeros((8, 12), bool)
+    mask[:2] = True
+    pool = analysis.PixelPool()
+    pool(example, prediction, mask)
+    pool(example, prediction, mask)
+    arrays = pool.arrays()
+    assert arrays["gt"].shape == (48,) and arrays["refined"][0] == 15.0
+    rows = analysis.ShadingRows(count=1)
+    rows(example, prediction, mask)
+    rows(example, prediction, mask)  # past `count`: ignored
+    assert len(rows.rows) == 1
+    name, panels = rows.rows[0]
+    assert name == "scene" and len(panels) == 4 == len(rows.titles("SGBM"))
+    backbone_shading = panels[1]
+    assert backbone_shading.min() >= 0.0 and backbone_shading.max() <= 1.0
+    assert backbone_shading[:, 0].mean() > backbone_shading[:, 6].mean()  # dark at the edge
+
+
+def test_kfold_aggregate_mean_and_sample_std():
+    folds = {0: summary([1.0] * 5, [0.5] * 5), 1: summary([3.0] * 5, [1.5] * 5)}
+    result = kfold.aggregate(folds)
+    assert result["mean"]["backbone"]["depth_error"] == 2.0
+    assert result["std"]["refined"]["epe"] == pytest.approx(np.std([0.5, 1.5], ddof=1))
+    assert kfold.aggregate({0: folds[0]})["std"]["backbone"]["epe"] == 0.0
+    with pytest.raises(InputError, match="no fold"):
+        kfold.aggregate({})
+
+
+def test_kfold_markdown_reports_mean_std_and_folds():
+    folds = {0: summary([1.0] * 5, [0.5] * 5), 1: summary([3.0] * 5, [1.5] * 5)}
+    report = {"num_folds": 2, "num_images": 4, **kfold.aggregate(folds),
+              "folds": [{"fold": k, "ids": [f"s{k}"], **s} for k, s in folds.items()]}
+    text = kfold.kfold_markdown(report, label="SGBM")
+    assert "| SGBM (2-fold) | 1.000 ± 0.707 | 2.000 ± 1.414 |" in text
+    assert "| fold 1 (s1) | 1.500 | 3.000 |" in text
+
+
+def test_ablation_improvement_and_table():
+    report = {"improvement": {"multiplicative": ablation.improvement(summary([2.0] * 5,
+                                                                             [1.5] * 5)),
+                              "additive": ablation.improvement(summary([2.0] * 5, [2.2] * 5))},
+              "summaries": {"multiplicative": summary([2.0] * 5, [1.5] * 5),
+                            "additive": summary([2.0] * 5, [2.2] * 5)},
+              "budget": {"multiplicative": {"steps": 7, "batch_size": 2, "learning_rate": 1e-3}}}
+    assert report["improvement"]["multiplicative"] == pytest.approx(0.25)
+    assert report["improvement"]["additive"] == pytest.approx(-0.1)
+    text = ablation.ablation_markdown(report, label="SGBM")
+    assert "| Multiplicative (paper) | 25.0 % |" in text and "| Additive (naive) | -10.0 % |" in text
+    assert "7 steps" in text
+
+
+def test_crosscal_markdown_names_both_cameras():
+    camera = {"focal": 720.0, "baseline": 0.54, "focal_baseline": 388.8, "improvement": 0.1,
+              **summary([2.0] * 5, [1.8] * 5)}
+    other = {**camera, "focal": 1000.0, "baseline": 0.25, "focal_baseline": 250.0,
+             "improvement": -0.05}
+    text = crosscal.crosscal_markdown({"cameras": {"A": camera, "B": other}})
+    assert "A (training camera: f 720 px, b 0.54 m, f·b 388.8)" in text
+    assert "B (other camera: f 1000 px" in text and "B -5.0 %" in text
+
+
+def test_verdict_is_derived_from_the_numbers():
+    better = results._verdict(summary([2.0, 1.0, 0.2, 0.1, 0.1], [1.5, 1.2, 0.2, 0.1, 0.05]))
+    assert better == ("Refinement lowered the depth error by 25.0 %; it made EPE (px) worse "
+                      "and improved KITTI D1.")
+    worse = results._verdict(summary([2.0, 1.0, 0.2, 0.1, 0.1], [2.2, 0.9, 0.2, 0.1, 0.1]))
+    assert worse == "Refinement raised the depth error by 10.0 %; improved EPE (px)."
