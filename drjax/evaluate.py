@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import io
 import json
 import math
@@ -87,15 +88,10 @@ def _as_variables(params) -> Mapping[str, Any]:
     return {"params": params}
 
 
-def make_predict_fn(model, params) -> Callable[[Mapping[str, np.ndarray]], dict[str, np.ndarray]]:
-    """A function that refines one full-size example (numpy feature dict) with `model`.
-
-    The returned function takes an example as given by `drjax.data.pipeline.iterate_examples`
-    (uint8 images (H, W, 3), float disparity (H, W), scalar calibration) and returns numpy arrays
-    (H, W): "depth" (refined, metres), "depth_backbone" (the backbone's own depth, metres,
-    before any clamping inside the model), "disparity" (refined, px).
-    """
-    variables = _as_variables(params)
+@functools.lru_cache(maxsize=16)
+def _jitted_apply(model):
+    """One jitted function per model definition (flax modules hash by their attributes), so
+    evaluating several checkpoints of one architecture compiles each image size only once."""
 
     @jax.jit
     def apply(variables, left, right, disparity_backbone, focal, baseline, doffs, backbone_valid):
@@ -108,6 +104,23 @@ def make_predict_fn(model, params) -> Callable[[Mapping[str, np.ndarray]], dict[
         depth_backbone = geometry.disparity_to_depth(disparity_backbone, **camera)
         disparity = geometry.depth_to_disparity(out["depth"], **camera)
         return {"depth": out["depth"], "depth_backbone": depth_backbone, "disparity": disparity}
+
+    return apply
+
+
+def make_predict_fn(model, params) -> Callable[[Mapping[str, np.ndarray]], dict[str, np.ndarray]]:
+    """A function that refines one full-size example (numpy feature dict) with `model`.
+
+    The returned function takes an example as given by `drjax.data.pipeline.iterate_examples`
+    (uint8 images (H, W, 3), float disparity (H, W), scalar calibration) and returns numpy arrays
+    (H, W): "depth" (refined, metres), "depth_backbone" (the backbone's own depth, metres,
+    before any clamping inside the model), "disparity" (refined, px).
+    """
+    variables = _as_variables(params)
+    try:
+        apply = _jitted_apply(model)
+    except TypeError:  # a model with unhashable attributes (e.g. lists): no cache
+        apply = _jitted_apply.__wrapped__(model)
 
     def predict(example: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         image = lambda key: np.asarray(example[key], np.float32)[None] / 255.0  # noqa: E731
