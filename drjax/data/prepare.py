@@ -1,0 +1,298 @@
+"""`drjax prepare`: read a data set, run a backbone over it, write TFDS array_record shards.
+
+The data set is built in a hidden temporary folder beside the target and renamed onto it at the
+very end, so an interrupted run leaves nothing that reads as a data set (a data set is complete
+exactly when its folder holds dataset_info.json); the next run removes the leftovers of dead
+runs and starts again. Split and fold come from a hash of each example's id, so they do not
+depend on the order files are listed or on the number of worker processes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+import pathlib
+import shutil
+import sys
+import uuid
+
+import numpy as np
+
+from drjax.errors import ConfigError, InputError
+
+DATASET_NAME = "drjax_stereo"
+DATASET_VERSION = "1.0.0"
+COMPLETE_MARKER = "dataset_info.json"
+
+
+def id_hash(example_id: str) -> int:
+    """A stable 64-bit hash of an example id (sha256; not Python's salted hash)."""
+    return int.from_bytes(hashlib.sha256(example_id.encode("utf-8")).digest()[:8], "big")
+
+
+def assign_splits(ids, *, num_folds: int, test_fraction: float) -> dict[str, tuple[str, int]]:
+    """{id: (split, fold)}: ids ordered by hash; the first round(n * test_fraction) are "test"
+    (at least one when test_fraction > 0 and n >= 2); folds go round-robin in hash order within
+    each split, so every fold gets its share even of a handful of scenes."""
+    ordered = sorted(ids, key=lambda i: (id_hash(i), i))
+    count = len(ordered)
+    n_test = int(round(count * test_fraction))
+    if test_fraction > 0 and count >= 2:
+        n_test = min(max(n_test, 1), count - 1)
+    result = {}
+    for position, example_id in enumerate(ordered):
+        if position < n_test:
+            result[example_id] = ("test", position % num_folds)
+        else:
+            result[example_id] = ("train", (position - n_test) % num_folds)
+    return result
+
+
+# --- work done in each process ----------------------------------------------------------------
+
+_WORKER = {}
+
+
+def _init_worker(reader, backbone_spec):
+    import cv2
+
+    cv2.setNumThreads(1)  # one core per process: the pool already uses them all
+    _WORKER["reader"] = reader
+    _WORKER["backbone"] = _build_backbone(backbone_spec)
+
+
+def _build_backbone(spec):
+    if callable(spec):
+        return spec
+    from drjax.backbones import make_backbone
+
+    name, backbone_dir, options = spec
+    return make_backbone(name, backbone_dir=backbone_dir, **options)
+
+
+def _make_record(task):
+    example_id, fold = task
+    from drjax.backbones import run_backbone
+    from drjax.data.formats import encode_png
+
+    example = _WORKER["reader"].load(example_id)
+    backbone = _WORKER["backbone"]
+    disparity, backbone_valid = run_backbone(backbone, example)
+    calib = example.calibration
+    return {
+        "left": encode_png(example.left),
+        "right": encode_png(example.right),
+        "disparity_backbone": disparity.astype(np.float32),
+        "backbone_valid": backbone_valid.astype(np.uint8),
+        "disparity_gt": example.disparity_gt.astype(np.float32),
+        "depth_gt": example.depth_gt.astype(np.float32),
+        "valid": example.valid.astype(np.uint8),
+        "focal": np.float32(calib.focal),
+        "baseline": np.float32(calib.baseline),
+        "doffs": np.float32(calib.doffs),
+        "max_disparity": np.float32(backbone.max_disparity),
+        "id": example.id,
+        "fold": np.int64(fold),
+    }
+
+
+# --- the target folder ------------------------------------------------------------------------
+
+
+def _check_target(target: pathlib.Path, overwrite: bool) -> None:
+    if target.exists() and not target.is_dir():
+        raise InputError("exists and is not a folder", target)
+    if (target / COMPLETE_MARKER).exists():
+        if not overwrite:
+            raise InputError("already holds a prepared data set (pass --overwrite to replace it)", target)
+    elif target.exists() and any(target.iterdir()):
+        raise InputError("folder is not empty and is not a prepared data set; refusing to write into it", target)
+    parent = target.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    if not os.access(parent, os.W_OK):
+        raise InputError("folder is not writable", parent)
+
+
+def _temp_prefix(target: pathlib.Path) -> str:
+    return f".{target.name}.incomplete-"
+
+
+def _remove_dead_leftovers(target: pathlib.Path) -> None:
+    """Deletes temporary folders of earlier runs on this target whose process has died."""
+    for path in target.parent.glob(_temp_prefix(target) + "*"):
+        try:
+            pid = int(path.name[len(_temp_prefix(target)):].split("-")[0])
+            os.kill(pid, 0)
+            alive = pid != os.getpid()
+        except (ValueError, ProcessLookupError):
+            alive = False
+        except PermissionError:
+            alive = True
+        if not alive:
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def _install(built: pathlib.Path, target: pathlib.Path) -> None:
+    """Moves the finished data set onto `target` (renames only; the old one goes last)."""
+    old = None
+    if target.exists():
+        if any(target.iterdir()):
+            old = target.parent / f"{_temp_prefix(target)}{os.getpid()}-old-{uuid.uuid4().hex[:6]}"
+            os.replace(target, old)
+        else:
+            target.rmdir()
+    os.replace(built, target)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+# --- the entry point --------------------------------------------------------------------------
+
+
+def prepare_dataset(
+    source: str,
+    *,
+    data_dir,
+    backbone="sgbm",
+    root=None,
+    backbone_dir=None,
+    num_examples=None,
+    height=None,
+    width=None,
+    seed: int = 0,
+    num_folds: int = 5,
+    test_fraction: float = 0.2,
+    workers: int | None = None,
+    overwrite: bool = False,
+    backbone_options: dict | None = None,
+    **options,
+) -> pathlib.Path:
+    """Builds the prepared data set of `source` in `data_dir` and returns its path.
+
+    Args:
+      source: one of drjax.data.readers.SOURCES.
+      data_dir: the data set folder to create (it holds dataset_info.json when complete).
+      backbone: "sgbm", "files", or a callable following the drjax.backbones protocol.
+      root: the source's folder (all sources except synthetic).
+      backbone_dir: the folder of disparity files for backbone "files".
+      num_examples, height, width: size of a synthetic data set (also limits real ones to the
+        first `num_examples` ids in hash order).
+      seed: seed of the synthetic world.
+      num_folds, test_fraction: the deterministic k-fold assignment and held-out share.
+      workers: processes that read and run the backbone (default: all cores).
+      overwrite: replace an existing prepared data set.
+      backbone_options: keyword options of the backbone (e.g. num_disparities for sgbm).
+      **options: the reader's options (e.g. focal, baseline, mask, left_glob, calib).
+    """
+    from drjax.data.readers import open_reader
+
+    if int(num_folds) < 1:
+        raise ConfigError(f"num_folds must be >= 1, got {num_folds}")
+    if not 0.0 <= float(test_fraction) < 1.0:
+        raise ConfigError(f"test_fraction must be in [0, 1), got {test_fraction}")
+    target = pathlib.Path(data_dir).expanduser().absolute()
+    _check_target(target, overwrite)
+    _remove_dead_leftovers(target)
+
+    reader = open_reader(source, root=root, num_examples=num_examples, height=height,
+                         width=width, seed=seed, **options)
+    if callable(backbone):
+        backbone_spec, backbone_name = backbone, getattr(backbone, "__name__", type(backbone).__name__)
+    else:
+        backbone_spec, backbone_name = (backbone, backbone_dir, dict(backbone_options or {})), backbone
+    probe = _build_backbone(backbone_spec)  # fail on bad options before any work
+    ids = reader.ids()
+    assignment = assign_splits(ids, num_folds=int(num_folds), test_fraction=float(test_fraction))
+    if num_examples is not None and source != "synthetic":
+        keep = sorted(ids, key=lambda i: (id_hash(i), i))[: int(num_examples)]
+        assignment = {i: assignment[i] for i in keep}
+    by_split = {"train": [], "test": []}
+    for example_id in sorted(assignment):
+        split, fold = assignment[example_id]
+        by_split[split].append((example_id, fold))
+    by_split = {k: v for k, v in by_split.items() if v}
+
+    workers = max(1, min(int(workers or os.cpu_count() or 1), len(assignment)))
+    metadata = {
+        "source": source, "root": None if root is None else str(root), "backbone": backbone_name,
+        "max_disparity": float(probe.max_disparity), "num_folds": int(num_folds),
+        "test_fraction": float(test_fraction), "seed": int(seed),
+        "num_examples": len(assignment), "image_shape": None,
+    }
+    temp = target.parent / f"{_temp_prefix(target)}{os.getpid()}-{uuid.uuid4().hex[:6]}"
+    temp.mkdir()
+    try:
+        built = _build(temp, reader, backbone_spec, by_split, metadata, workers)
+        _install(built, target)
+    finally:
+        shutil.rmtree(temp, ignore_errors=True)
+    return target
+
+
+def _jax_backend_running() -> bool:
+    """True once JAX has started its runtime threads; forking such a process is unsafe."""
+    if "jax" not in sys.modules:
+        return False
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except Exception:  # pragma: no cover - private API moved: be safe
+        return True
+
+
+def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.Path:
+    import tensorflow_datasets as tfds
+    from tqdm import tqdm
+
+    from drjax.data.tfds_builder import DrjaxStereo
+
+    tfds.disable_progress_bar()
+    total = sum(len(v) for v in by_split.values())
+    shapes = set()
+    progress = tqdm(total=total, desc="drjax prepare", unit="pair", disable=None)
+    pool = None
+    if workers > 1:
+        method = "forkserver" if _jax_backend_running() else "fork"
+        context = multiprocessing.get_context(method)
+        pool = context.Pool(workers, initializer=_init_worker, initargs=(reader, backbone_spec))
+        map_fn = lambda tasks: pool.imap(_make_record, tasks, chunksize=1)  # noqa: E731
+    else:
+        _init_worker(reader, backbone_spec)
+        map_fn = lambda tasks: map(_make_record, tasks)  # noqa: E731
+
+    def split_factory(tasks):
+        def generate():
+            for record in map_fn(tasks):
+                shapes.add(record["disparity_gt"].shape)
+                metadata["image_shape"] = list(next(iter(shapes))) if len(shapes) == 1 else None
+                progress.update(1)
+                yield record["id"], record
+        return generate
+
+    try:
+        builder = DrjaxStereo(
+            splits={name: split_factory(tasks) for name, tasks in by_split.items()},
+            metadata=metadata, data_dir=str(temp), file_format="array_record",
+        )
+        builder.download_and_prepare(
+            download_dir=str(temp / "downloads"),
+            download_config=tfds.download.DownloadConfig(try_download_gcs=False),
+        )
+    finally:
+        progress.close()
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+    built = temp / DATASET_NAME / DATASET_VERSION
+    if not (built / COMPLETE_MARKER).is_file():  # pragma: no cover - TFDS contract
+        raise RuntimeError(f"TFDS did not write {built / COMPLETE_MARKER}")
+    # TFDS saved the metadata before the examples were made; the image shape is known now.
+    from drjax.data import pipeline
+    from drjax.data.formats import atomic_write_bytes
+
+    atomic_write_bytes(built / "metadata.json", json.dumps(metadata).encode())
+    pipeline.write_index(built)
+    return built
