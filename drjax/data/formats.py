@@ -121,11 +121,11 @@ def _decode_png(path, flags=cv2.IMREAD_UNCHANGED) -> np.ndarray:
     data = _read_bytes(path)
     if not data.startswith(b"\x89PNG") and not data.startswith(b"\xff\xd8"):
         raise InputError("not a PNG (or JPEG) image", path)
+    if data.startswith(b"\x89PNG") and b"IEND\xaeB`\x82" not in data[-4096:]:
+        raise InputError("truncated PNG (no IEND chunk at the end)", path)
     image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     if image is None:
         raise InputError("cannot decode the image (truncated or corrupt)", path)
-    if data.startswith(b"\x89PNG") and not data.rstrip(b"\0").endswith(b"IEND\xaeB`\x82"):
-        raise InputError("truncated PNG (no IEND chunk at the end)", path)
     return image
 
 
