@@ -91,6 +91,25 @@ def refiner_inputs(workload: wl.Workload) -> dict[str, np.ndarray]:
     }
 
 
+def random_params(model, *example_args, **example_kwargs):
+    """Parameters shaped as `model.init` makes them, filled from numpy (lecun-normal scale).
+
+    Values do not change the timing; building them in numpy avoids compiling Flax's random
+    initialisers, which takes longer than compiling the train step itself on 2 busy cores.
+    """
+    rng = np.random.default_rng(0)
+    shapes = jax.eval_shape(lambda: model.init(jax.random.key(0), *example_args,
+                                               **example_kwargs))
+
+    def fill(leaf):
+        fan_in = int(np.prod(leaf.shape[:-1])) if len(leaf.shape) > 1 else 0
+        if not fan_in:
+            return np.zeros(leaf.shape, leaf.dtype)
+        return (rng.standard_normal(leaf.shape) / np.sqrt(fan_in)).astype(leaf.dtype)
+
+    return jax.device_put(jax.tree.map(fill, shapes))
+
+
 class JaxSide:
     """Serves one workload to the worker protocol: setup(), run(n) -> seconds per call."""
 
@@ -101,12 +120,11 @@ class JaxSide:
         self.info: dict = {"device": device_name(), "version": jax.__version__}
 
     def setup(self) -> None:
+        # Everything is built inside jit: eager ops would each compile (seconds, under load).
         w = self.workload
-        key = jax.random.key(0)
         if w.task == "peak":
             n = w.height
-            a = jax.random.uniform(key, (n, n))
-            b = jax.random.uniform(jax.random.fold_in(key, 1), (n, n))
+            a, b = jax.jit(lambda: (jnp.ones((n, n)) * 0.5, jnp.ones((n, n)) * 0.25))()
             matmul = jax.jit(jnp.dot)
             self._call = lambda: matmul(a, b)
             self.info["flops"] = 2.0 * n**3
@@ -114,24 +132,24 @@ class JaxSide:
             return
         if w.task == "refiner":
             model = DepthRefiner(features=w.features)
-            inputs = {k: jnp.asarray(v) for k, v in refiner_inputs(w).items()}
-            params = jax.jit(model.init)(key, **inputs)
+            inputs = jax.device_put(refiner_inputs(w))
+            params = random_params(model, **inputs)
             fn = jax.jit(lambda p, i: model.apply(p, **i)["depth"])
             args = (params, inputs)
         else:
             model = UNet(w.features)
-            params = jax.jit(model.init)(key, jnp.zeros((1, 8, 8, wl.IN_CHANNELS)))
-            batch = {k: jnp.asarray(v) for k, v in wl.make_batch(w).items()}
+            params = random_params(model, jnp.zeros((1, 8, 8, wl.IN_CHANNELS)))
+            batch = jax.device_put(wl.make_batch(w))
             if w.task == "train":
                 optimizer = optax.adam(wl.LEARNING_RATE)
                 fn = make_train_step(model, optimizer)
-                args = (params, optimizer.init(params), batch)
+                args = (params, jax.jit(optimizer.init)(params), batch)
             elif w.task == "infer":
                 fn = make_unet_infer(model, w.height, w.width)
                 args = (params, batch["x"])
             else:
                 raise ValueError(f"unknown task {w.task!r}")
-        self.info["parameters"] = int(sum(p.size for p in jax.tree.leaves(params)))
+        self.info["parameters"] = int(sum(np.prod(p.shape) for p in jax.tree.leaves(params)))
         start = time.perf_counter()
         compiled = fn.lower(*args).compile()
         self.info["compile_s"] = time.perf_counter() - start
