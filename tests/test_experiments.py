@@ -117,3 +117,89 @@ def test_verdict_is_derived_from_the_numbers():
                       "and improved KITTI D1.")
     worse = results._verdict(summary([2.0, 1.0, 0.2, 0.1, 0.1], [2.2, 0.9, 0.2, 0.1, 0.1]))
     assert worse == "Refinement raised the depth error by 10.0 %; improved EPE (px)."
+
+
+# --- end to end: a tiny prepared data set, 2-step trainings, the real commands -----------------
+
+TINY = ["--config", "smoke", "--steps", "2", "--height", "32", "--width", "64",
+        "--config.model.features=(4,)", "--config.data.crop_size=(32,64)",
+        "--config.train.batch_size=4"]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    from drjax import cli
+    from drjax.data.prepare import prepare_dataset
+
+    root = tmp_path_factory.mktemp("tiny")
+    data = prepare_dataset("synthetic", data_dir=root / "data", num_examples=6, height=32,
+                           width=64, num_folds=2, test_fraction=0.34, seed=3, workers=1)
+    out = root / "results"
+    code = cli.main(["experiment", "results", "--out", str(out), "--data-dir", str(data), *TINY])
+    return {"root": root, "data": str(data), "out": out, "code": code}
+
+
+def read_json(path):
+    return json.loads(path.read_text())
+
+
+def test_results_command_writes_every_experiment(tiny):
+    out = tiny["out"]
+    assert tiny["code"] == 0
+    metrics = read_json(out / "eval" / "metrics.json")
+    assert set(metrics) == {"backbone", "refined", "num_images", "protocol"}
+    assert metrics["num_images"] == 2 and metrics["protocol"]["max_depth"] == 100.0
+    report = read_json(out / "ablation" / "ablation.json")
+    assert report["budget"]["multiplicative"] == report["budget"]["additive"]
+    assert report["budget"]["additive"]["steps"] == 2
+    # Same data, same backbone: the w/o-DR numbers of both arms agree exactly.
+    assert report["summaries"]["additive"]["backbone"] == metrics["backbone"]
+    assert report["summaries"]["multiplicative"] == metrics
+    cross = read_json(out / "crosscal" / "crosscal.json")["cameras"]
+    assert [round(c["focal_baseline"], 1) for c in cross.values()] == [388.8, 250.0]
+    quadratic = read_json(out / "quadratic" / "quadratic.json")
+    assert set(quadratic["coefficients"]["refined"]) == {"a", "b", "c"}
+    text = (out / "RESULTS.md").read_text()
+    for heading in ("## Synthetic held-out split", "## Ablation", "## Quadratic error analysis",
+                    "## Shading images", "## Cross-calibration", "Not run (pass --middlebury"):
+        assert heading in text
+    assert f"{metrics['backbone']['depth_error']:.3f}" in text
+    assert sorted(p.name for p in (out / "results").iterdir()) == [
+        "ablation.png", "quadratic.png", "shading.png"]
+
+
+def test_eval_command_matches_the_experiment(tiny, capsys):
+    from drjax import cli
+
+    out = tiny["root"] / "eval"
+    code = cli.main(["eval", "--checkpoint", str(tiny["out"] / "runs" / "multiplicative"),
+                     "--data-dir", tiny["data"], "--split", "test", "--out", str(out)])
+    assert code == 0
+    assert read_json(out / "metrics.json") == read_json(tiny["out"] / "eval" / "metrics.json")
+    assert (out / "per_image.csv").read_text().count("\n") == 3  # header + 2 images
+    assert "D1-3px with DR" in capsys.readouterr().out
+    code = cli.main(["eval", "--checkpoint", str(tiny["root"] / "missing"), "--data-dir",
+                     tiny["data"], "--out", str(out / "x")])
+    assert code == 2 and "drjax eval: error:" in capsys.readouterr().err
+
+
+def test_kfold_command_fine_tunes_every_fold(tiny):
+    from drjax import checkpoints, cli
+
+    pretrained = str(tiny["out"] / "runs" / "multiplicative")
+    out = tiny["root"] / "kfold"
+    code = cli.main(["kfold", "--checkpoint", pretrained, "--data-dir", tiny["data"],
+                     "--split", "train", "--steps", "1", "--out", str(out)])
+    assert code == 0
+    report = read_json(out / "kfold.json")
+    assert report["num_folds"] == 2 and report["num_images"] == 4
+    ids = [set(fold["ids"]) for fold in report["folds"]]
+    assert not ids[0] & ids[1] and len(ids[0] | ids[1]) == 4
+    for fold in report["folds"]:
+        saved = checkpoints.read_config(out / f"fold_{fold['fold']}")
+        assert saved.train.init_from == pretrained
+        assert list(saved.data.folds) == [1 - fold["fold"]]
+    depth = [fold["refined"]["depth_error"] for fold in report["folds"]]
+    assert report["mean"]["refined"]["depth_error"] == pytest.approx(np.mean(depth))
+    assert report["std"]["refined"]["depth_error"] == pytest.approx(np.std(depth, ddof=1))
+    assert "± " in (out / "kfold.md").read_text()

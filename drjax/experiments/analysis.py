@@ -21,10 +21,13 @@ class PixelPool:
     """Collects true, backbone and refined depth of every evaluated pixel (an on_image hook)."""
 
     def __init__(self):
-        self._parts: dict[str, list[np.ndarray]] = {"gt": [], "backbone": [], "refined": []}
+        self._parts: dict[str, list[np.ndarray]] = {"gt": [], "backbone": [], "refined": [],
+                                                    "matched": []}
 
     def __call__(self, example, prediction, mask) -> None:
         mask = np.asarray(mask, bool)
+        matched = np.asarray(example.get("backbone_valid", np.ones(mask.shape)), bool)
+        self._parts["matched"].append(matched[mask])
         self._parts["gt"].append(np.asarray(example["depth_gt"], np.float32)[mask])
         self._parts["backbone"].append(np.asarray(prediction["depth_backbone"])[mask])
         self._parts["refined"].append(np.asarray(prediction["depth"])[mask])
@@ -71,6 +74,34 @@ def quadratic_analysis(
     a_backbone = result["coefficients"]["backbone"]["a"]
     result["quadratic_ratio"] = (result["coefficients"]["refined"]["a"] / a_backbone
                                  if a_backbone else None)
+    return result
+
+
+def error_by_backbone_validity(depth_gt: np.ndarray, depth_backbone: np.ndarray,
+                               depth_refined: np.ndarray, matched: np.ndarray) -> dict[str, Any]:
+    """Where the depth error sits: pixels the backbone matched vs pixels it left unmatched
+    (filled), before and after refinement.
+
+    Args:
+      depth_gt, depth_backbone, depth_refined: (N,) pooled pixels, metres.
+      matched: (N,) True where the backbone matched (`backbone_valid`).
+
+    Returns:
+      {"filled_fraction": share of pixels filled, and per estimate ("backbone", "refined"):
+      {"matched_error", "filled_error" (mean absolute error, metres; None if no such pixel),
+      "filled_error_share": share of the summed absolute error carried by filled pixels}}.
+    """
+    matched = np.asarray(matched, bool)
+    result: dict[str, Any] = {"filled_fraction": float(1.0 - matched.mean()) if matched.size
+                              else 0.0}
+    for name, pred in (("backbone", depth_backbone), ("refined", depth_refined)):
+        error = np.abs(np.asarray(pred, np.float64) - np.asarray(depth_gt, np.float64))
+        total = error.sum()
+        result[name] = {
+            "matched_error": float(error[matched].mean()) if matched.any() else None,
+            "filled_error": float(error[~matched].mean()) if (~matched).any() else None,
+            "filled_error_share": float(error[~matched].sum() / total) if total > 0 else 0.0,
+        }
     return result
 
 

@@ -45,7 +45,7 @@ def run_cross_calibration(
         result = _common.evaluate_checkpoint(workdir, camera["data_dir"],
                                              split=camera.get("split", "test"),
                                              max_depth=max_depth, progress=progress)
-        evaluate.write_evaluation(result, out_dir / name,
+        evaluate.write_evaluation(result, out_dir / name.replace(" ", "_"),
                                   label=_common.backbone_label(camera["data_dir"]))
         report["cameras"][name] = {
             "focal": float(camera["focal"]), "baseline": float(camera["baseline"]),

@@ -110,6 +110,8 @@ def run_quadratic(setup: Setup, *, min_count: int = 20) -> dict[str, Any]:
         pixels = pool.arrays()
         result = analysis.quadratic_analysis(pixels["gt"], pixels["backbone"], pixels["refined"],
                                              max_depth=setup.max_depth, min_count=min_count)
+        result["by_backbone_validity"] = analysis.error_by_backbone_validity(
+            pixels["gt"], pixels["backbone"], pixels["refined"], pixels["matched"])
         analysis.write_quadratic(result, setup.out / "quadratic",
                                  label=_common.backbone_label(data_dir))
     return result

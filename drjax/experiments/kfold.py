@@ -41,6 +41,8 @@ def fold_config(base, *, data_dir, pretrained, train_folds: Sequence[int], split
     config.eval.max_examples = 0  # the held-out fold is scored here, at full size
     if steps is not None:
         config.train.steps = int(steps)
+    # A short fine-tune must not inherit a warm-up longer than itself.
+    config.train.warmup_steps = min(int(config.train.warmup_steps), int(config.train.steps))
     return config
 
 

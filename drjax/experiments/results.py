@@ -140,7 +140,7 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real) 
         f"disparity ({table1['protocol']['max_disparity']} px); refined depth turned back into "
         "disparity for EPE and D1. D1 rates are in percent here, fractions in metrics.json.", "",
         "Time per stage (s):", "", "| stage | seconds |", "|---|---|",
-        *[f"| {name} | {seconds:.0f} |" for name, seconds in t.items()], "",
+        *[f"| {name} | {seconds:.1f} |" for name, seconds in t.items()], "",
         "## Synthetic held-out split (Table 1 layout)", "",
         evaluate.markdown_table({label: table1}),
         f"{table1['num_images']} held-out images. {_verdict(table1)}", "",
@@ -162,6 +162,7 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real) 
         f"The quadratic coefficient went from {a_bb:.3e} to {a_ref:.3e} "
         f"({'a weaker' if abs(a_ref) < abs(a_bb) else 'no weaker'} quadratic trend after "
         "refinement).", "", "![quadratic](results/quadratic.png)", "",
+        *_validity_lines(quadratic.get("by_backbone_validity"), label),
         "## Shading images (Fig. 1)", "",
         "(‖∇Z‖ + ε)⁻¹ with ε = 0.05 m/px, the three shadings of a row on one shared stretch; "
         "first held-out images.", "", "![shading](results/shading.png)", "",
@@ -173,13 +174,30 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real) 
     lines += _middlebury_section(real)
     lines += [
         "## Limits", "",
-        "- Training budgets are minutes on 2 CPU cores, not the paper's 30 epochs on a GPU; the "
-        "training loss was still falling, so these numbers understate what the method can do.",
-        "- The backbone is OpenCV SGBM, far weaker than the paper's networks; its failures "
-        "(unmatched pixels filled along rows, near-zero disparities) dominate the depth error.",
-        "- The synthetic world is not SceneFlow; small test sets make the means noisy.",
+        "- Training budgets are minutes on 2 CPU cores, not the paper's 30 epochs on a GPU.",
+        "- The backbone is OpenCV SGBM, far weaker than the paper's networks, and its failures "
+        "are of another kind (unmatched pixels filled along rows, near-zero disparities).",
+        "- The synthetic world is not SceneFlow; four Middlebury scenes are not KITTI's 200; "
+        "with few test images the means are noisy (see the per-fold rows).",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _validity_lines(split, label) -> list[str]:
+    """Where the error sits: the backbone's matched vs filled pixels."""
+    if not split:
+        return []
+
+    def cell(value):
+        return "-" if value is None else f"{value:.3f}"
+
+    rows = [f"| {name} | {cell(split[key]['matched_error'])} | {cell(split[key]['filled_error'])}"
+            f" | {100 * split[key]['filled_error_share']:.0f} % |"
+            for key, name in (("backbone", label), ("refined", f"{label} + DR"))]
+    return [f"Where the error sits: {100 * split['filled_fraction']:.0f} % of the evaluated pixels "
+            f"were left unmatched by {label} and filled; mean absolute depth error (m) on each:", "",
+            "| | matched pixels | filled pixels | share of total error on filled |",
+            "|---|---|---|---|", *rows, ""]
 
 
 def _ablation_section(ablation, label) -> list[str]:
@@ -214,10 +232,10 @@ def _middlebury_section(real) -> list[str]:
     camera = real["camera"]
     lines = [
         "## Real scenes: Middlebury 2001/2003 (tsukuba, venus, teddy, cones)", "",
-        f"No metric calibration ships with these scenes; nominal focal {camera['focal']} px and "
-        f"baseline {camera['baseline']} m (drjax's Middlebury v2 reader defaults) turn disparity "
-        "into depth, so depth errors are in nominal metres. Defaults were not tuned on these "
-        "scenes.", "",
+        f"No metric calibration ships with these scenes; nominal focal {camera['focal']:g} px and "
+        f"baseline {camera['baseline']:.2f} m (drjax's Middlebury v2 reader defaults) turn "
+        "disparity into depth, so depth errors are in nominal metres. Ground truth: all pixels "
+        "with a known disparity (occluded ones included). Nothing was tuned on these scenes.", "",
         f"Synthetic model applied as is (no fine-tuning, {zero['num_images']} scenes):", "",
         evaluate.markdown_table({label: zero}), _verdict(zero), "",
         f"4-fold cross-validation over scenes, each fold fine-tuned from the synthetic model for "
