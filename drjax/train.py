@@ -20,8 +20,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from ml_collections import ConfigDict
 
-from drjax import checkpoints, distributed, train_metrics
+from drjax import checkpoints, configuration, distributed, train_metrics
 from drjax.errors import DrjaxError, InputError
 from drjax.metrics_writer import JSONL_NAME, MetricsWriter
 from drjax.models import build_model
@@ -83,7 +84,7 @@ def train_step(state: TrainState, batch, *, model, optimizer, max_depth: float):
     updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     new_state = state.replace(step=state.step + 1, params=params, opt_state=opt_state)
-    return new_state, dict(scores, grad_norm=optax.global_norm(grads))
+    return new_state, dict(scores, grad_norm=optax.tree.norm(grads))
 
 
 def make_train_step(model, optimizer, *, max_depth: float, mesh, state_sharding):
@@ -98,6 +99,16 @@ def make_train_step(model, optimizer, *, max_depth: float, mesh, state_sharding)
     )
 
 
+@functools.lru_cache(maxsize=8)
+def _cached_train_step(model, train_config_json: str, max_depth: float, mesh):
+    """One jitted step per (model, optimiser settings, mesh): k-fold runs and repeated runs in
+    one process reuse the compiled program instead of compiling it again."""
+    optimizer = make_optimizer(configuration.from_json(train_config_json))
+    step = make_train_step(model, optimizer, max_depth=max_depth, mesh=mesh,
+                           state_sharding=distributed.replicated_sharding(mesh))
+    return step, optimizer
+
+
 def abstract_train_state(config, *, sharding):
     """ShapeDtypeStructs of `config`'s TrainState, each placed by `sharding` (for restores)."""
     model, optimizer = build_model(config.model), make_optimizer(config.train)
@@ -108,11 +119,20 @@ def abstract_train_state(config, *, sharding):
 
 def create_sharded_state(model, optimizer, config, mesh) -> TrainState:
     """Init through eval_shape, then jit(init, out_shardings=replicated) on the mesh."""
-    init = functools.partial(init_train_state, model, optimizer, seed=int(config.seed),
-                             batch=example_batch(config))
-    shapes = jax.eval_shape(init)
+    init = _cached_init(model, optimizer, tuple(int(v) for v in config.data.crop_size), mesh)
+    return init(np.int32(config.seed))
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_init(model, optimizer, crop_size, mesh):
+    batch = example_batch(ConfigDict({"data": {"crop_size": crop_size}}))
+
+    def init(seed):
+        return init_train_state(model, optimizer, seed=seed, batch=batch)
+
+    shapes = jax.eval_shape(init, np.int32(0))
     shardings = jax.tree.map(lambda _: distributed.replicated_sharding(mesh), shapes)
-    return jax.jit(init, out_shardings=shardings)()
+    return jax.jit(init, out_shardings=shardings)
 
 
 def _atomic_write_json(path: pathlib.Path, payload) -> None:
@@ -163,7 +183,10 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
       the last training step's "train/..." metrics.
     """
     workdir = pathlib.Path(workdir)
-    model, optimizer = build_model(config.model), make_optimizer(config.train)
+    model = build_model(config.model)
+    if config.train.init_from:  # refuse a mismatched pretrained model before any work
+        checkpoints.require_same_model(checkpoints.read_config(config.train.init_from), config,
+                                       where=str(config.train.init_from))
     mesh = distributed.make_mesh()
     local_batch = distributed.local_batch_size(
         int(config.train.batch_size), device_count=jax.device_count(),
@@ -190,6 +213,8 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
         if is_chief:
             checkpoints.write_config(workdir, config)
         state_sharding = distributed.replicated_sharding(mesh)
+        step_fn, step_fn_optimizer = _cached_train_step(
+            model, configuration.to_json(config.train), float(config.train.max_depth), mesh)
         if latest is not None:
             abstract = abstract_train_state(config, sharding=state_sharding)
             state, data_state = checkpointer.restore(latest, abstract)
@@ -198,13 +223,12 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
             if is_chief:
                 _truncate_metrics_log(workdir, latest)
         else:
-            state = create_sharded_state(model, optimizer, config, mesh)
+            state = create_sharded_state(model, step_fn_optimizer, config, mesh)
             if config.train.init_from:
                 params, _ = checkpoints.restore_params(
                     config.train.init_from, sharding=state_sharding, config=config)
                 state = state.replace(params=params)
-        step_fn = make_train_step(model, optimizer, max_depth=float(config.train.max_depth),
-                                  mesh=mesh, state_sharding=state_sharding)
+
         last = _run_steps(state, step_fn, train_iterator, checkpointer, config,
                           workdir=workdir, data_dir=data_dir, mesh=mesh, is_chief=is_chief)
         state, train_scores = last
@@ -227,7 +251,7 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
     result["step"] = int(jax.device_get(state.step.addressable_data(0)))
     if is_chief:
         with MetricsWriter(workdir) as writer:
-            writer.write(result["step"], {k: v for k, v in result.items() if "/" in k})
+            writer.write(result["step"], {k: v for k, v in result.items() if k.startswith("heldout/")})
         _atomic_write_json(workdir / FINAL_METRICS_NAME, result)
     return result
 

@@ -6,6 +6,7 @@ so that training and evaluation count exactly the same pixels.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Mapping
 
 import jax
@@ -80,14 +81,8 @@ def _example_to_batch(example: Mapping) -> dict:
     return batch
 
 
-def evaluate_heldout(
-    model, params, examples: Iterable[Mapping], *, max_depth: float, max_examples: int
-) -> dict:
-    """Mean per-image loss, depth error and EPE of the refined depth and of the backbone alone
-    (identity refinement, keys suffixed "_backbone") over up to `max_examples` full-size
-    examples (drjax.data.pipeline.iterate_examples)."""
-
-    @jax.jit
+@functools.lru_cache(maxsize=8)
+def _heldout_scores(model, max_depth: float):
     def both(params, batch):
         outputs = model.apply({"params": params}, **model_inputs(batch))
         # The backbone as it came (no clamp): what the refinement has to beat.
@@ -101,6 +96,16 @@ def evaluate_heldout(
         backbone = score(identity, batch, mode=model.mode, max_depth=max_depth)
         return {**refined, **{f"{k}_backbone": v for k, v in backbone.items()}}
 
+    return jax.jit(both)
+
+
+def evaluate_heldout(
+    model, params, examples: Iterable[Mapping], *, max_depth: float, max_examples: int
+) -> dict:
+    """Mean per-image loss, depth error and EPE of the refined depth and of the backbone alone
+    (identity refinement, keys suffixed "_backbone") over up to `max_examples` full-size
+    examples (drjax.data.pipeline.iterate_examples)."""
+    both = _heldout_scores(model, max_depth)
     totals: dict[str, float] = {}
     count = 0
     for example in examples:

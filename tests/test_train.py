@@ -1,0 +1,189 @@
+"""Training: metrics files, exact resume, determinism, fine-tuning and the errors before step 1."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from _train_fakes import FakeTrainIterator, fake_examples
+from drjax import checkpoints, cli
+from drjax.configuration import load_config
+from drjax.errors import CheckpointError, ConfigError, DrjaxError, InputError
+from drjax.metrics_writer import read_jsonl
+from drjax.train import train_and_evaluate
+
+CONFIG = "configs/smoke.py"
+
+
+def smoke_config(*overrides):
+    return load_config(CONFIG, list(overrides))
+
+
+def run(config, workdir, iterator=None):
+    iterator = iterator or FakeTrainIterator(batch_size=config.train.batch_size,
+                                             crop_size=config.data.crop_size, seed=config.seed)
+    return train_and_evaluate(config, workdir, train_iterator=iterator,
+                              eval_examples=lambda: fake_examples(2))
+
+
+def final_params(workdir):
+    params, _ = checkpoints.restore_params(workdir)
+    return jax.tree.map(np.asarray, params)
+
+
+def assert_identical(a, b):
+    leaves_a, leaves_b = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(leaves_a) == len(leaves_b)
+    for x, y in zip(leaves_a, leaves_b):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    workdir = tmp_path_factory.mktemp("run") / "a"
+    result = run(smoke_config(), workdir)
+    return workdir, result
+
+
+def test_run_writes_metrics_config_checkpoints_and_scores(trained):
+    workdir, result = trained
+    records = read_jsonl(workdir)
+    assert [r["step"] for r in records if "train/loss" in r] == [2, 4, 6]
+    assert all(np.isfinite(r["train/loss"]) and r["train/epe"] >= 0 for r in records
+               if "train/loss" in r)
+    assert records[-1]["heldout/num_examples"] == 2
+    assert any(name.startswith("events.out.tfevents") for name in
+               os.listdir(workdir / "tensorboard"))
+    saved = json.loads((workdir / "config.json").read_text())
+    assert saved["train"]["steps"] == 6 and saved["model"]["features"] == [8, 16]
+    assert sorted(os.listdir(workdir / "checkpoints")) == ["4", "6"]  # keep_checkpoints = 2
+    assert result["step"] == 6
+    assert 0 < result["heldout/loss"] < 1 and result["heldout/loss_backbone"] > 0
+    assert json.loads((workdir / "final_metrics.json").read_text())["step"] == 6
+
+
+def test_same_seed_and_config_give_bit_identical_parameters(trained, tmp_path):
+    run(smoke_config(), tmp_path / "b")
+    assert_identical(final_params(trained[0]), final_params(tmp_path / "b"))
+    run(smoke_config("--config.seed=1"), tmp_path / "c")
+    assert not np.array_equal(jax.tree.leaves(final_params(tmp_path / "b"))[0],
+                              jax.tree.leaves(final_params(tmp_path / "c"))[0])
+
+
+class _Crash(Exception):
+    pass
+
+
+class CrashingIterator(FakeTrainIterator):
+    def __init__(self, *args, crash_at, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.crash_at = crash_at
+
+    def __next__(self):
+        if self.position == self.crash_at:
+            raise _Crash(f"simulated fault before batch {self.position}")
+        return super().__next__()
+
+
+def test_interrupted_run_resumes_to_identical_parameters(trained, tmp_path):
+    config = smoke_config()
+    with pytest.raises(_Crash):
+        run(config, tmp_path, CrashingIterator(batch_size=4, crop_size=(32, 64), crash_at=5))
+    assert checkpoints.Checkpointer(tmp_path).latest_step() == 4
+    result = run(config, tmp_path)  # a fresh iterator: its position comes from the checkpoint
+    assert result["step"] == 6
+    assert_identical(final_params(trained[0]), final_params(tmp_path))
+    steps = [r["step"] for r in read_jsonl(tmp_path) if "train/loss" in r]
+    assert steps == [2, 4, 6]  # records after the checkpoint were dropped, not duplicated
+
+
+def test_fine_tuning_starts_from_the_other_workdirs_parameters(trained, tmp_path):
+    # One step with warm-up 1: the learning rate of step 1 is 0, so params stay the restored ones.
+    config = smoke_config(f"--config.train.init_from={trained[0]}", "--config.train.steps=1",
+                          "--config.train.warmup_steps=1", "--config.train.checkpoint_every=1")
+    run(config, tmp_path / "tuned")
+    assert_identical(final_params(trained[0]), final_params(tmp_path / "tuned"))
+    other = smoke_config(f"--config.train.init_from={trained[0]}", "--config.model.features=(8,8)")
+    with pytest.raises(CheckpointError, match=r"model.features: saved \[8, 16\] vs \[8, 8\]"):
+        run(other, tmp_path / "other")
+
+
+def test_workdir_of_another_model_is_refused(trained):
+    config = smoke_config("--config.model.extra_inputs=backbone_valid")
+    with pytest.raises(CheckpointError, match="different model.*model.extra_inputs"):
+        run(config, trained[0])
+
+
+def test_non_finite_loss_stops_with_the_step(tmp_path):
+    class PoisonedIterator(FakeTrainIterator):
+        def __next__(self):
+            batch = super().__next__()
+            if self.position == 3:
+                batch["left"][:] = np.nan
+            return batch
+
+    config = smoke_config()
+    with pytest.raises(DrjaxError, match="non-finite loss .* at step 3"):
+        run(config, tmp_path, PoisonedIterator(batch_size=4, crop_size=(32, 64)))
+
+
+def test_errors_before_training(tmp_path):
+    with pytest.raises(ConfigError, match="batch_size=6 is not divisible by the 4 devices"):
+        run(smoke_config("--config.train.batch_size=6"), tmp_path)
+
+    class NoValidity(FakeTrainIterator):
+        def __next__(self):
+            batch = super().__next__()
+            del batch["backbone_valid"]
+            return batch
+
+    config = smoke_config("--config.model.extra_inputs=backbone_valid")
+    with pytest.raises(InputError, match=r"lacks features \['backbone_valid'\]"):
+        run(config, tmp_path, NoValidity(batch_size=4, crop_size=(32, 64)))
+    assert checkpoints.Checkpointer(tmp_path).latest_step() is None
+
+
+def test_cli_rejects_unknown_config_key(tmp_path, capsys):
+    code = cli.main(["train", "--config", CONFIG, "--workdir", str(tmp_path),
+                     "--config.train.stepz=3"])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("drjax train: error: unknown config key 'train.stepz'; did you mean "
+                   "train.steps, train.warmup_steps, train?")
+
+
+STEPS = ("--config.train.steps=40", "--config.train.checkpoint_every=4",
+         "--config.train.log_every=4")
+
+
+def test_sigkill_during_drjax_train_then_rerun_ends_identical(tmp_path):
+    """`drjax train` killed with SIGKILL after its first checkpoint, then the same command again,
+    ends with the parameters of an uninterrupted run (which here runs in this process)."""
+    uninterrupted = tmp_path / "uninterrupted"
+    result = train_and_evaluate(smoke_config(*STEPS), uninterrupted)  # prepares its own data
+    assert result["step"] == 40
+    data = f"--config.data.dir={uninterrupted / 'data'}"
+    command = [sys.executable, "-m", "drjax", "train", "--config", CONFIG,
+               "--workdir", str(tmp_path / "killed"), *STEPS, data]
+    first_checkpoint = tmp_path / "killed" / "checkpoints" / "4"
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not first_checkpoint.is_dir() and process.poll() is None:
+        assert time.monotonic() < deadline, "no checkpoint appeared"
+        time.sleep(0.005)
+    process.send_signal(signal.SIGKILL)
+    stderr = process.communicate(timeout=60)[1].decode()
+    assert process.returncode == -signal.SIGKILL, stderr
+    killed_at = checkpoints.Checkpointer(tmp_path / "killed").latest_step()
+    assert killed_at is not None and 4 <= killed_at < 40
+
+    rerun = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    assert "step=40" in rerun.stdout
+    assert_identical(final_params(uninterrupted), final_params(tmp_path / "killed"))
