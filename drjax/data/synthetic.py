@@ -129,7 +129,7 @@ def make_texture(rng: np.random.Generator, kind: str) -> np.ndarray:
     size = TEXTURE_SIZE
     c0, c1 = _random_colour(rng), _random_colour(rng)
     noise, detail = _periodic_noise(rng, 2, rng.uniform(0.6, 1.6))
-    y, x = np.mgrid[0:size, 0:size].astype(np.float64)
+    y, x = np.ogrid[0:size, 0:size]
     if kind == "noise":
         mix = noise
     elif kind == "blobs":
@@ -156,9 +156,11 @@ def make_texture(rng: np.random.Generator, kind: str) -> np.ndarray:
 
 def _sample_texture(texture: np.ndarray, s: np.ndarray, t: np.ndarray, texel: float) -> np.ndarray:
     """Bilinear, wrapping lookup at surface coordinates (s, t) in metres -> (..., 3)."""
-    size = texture.shape[0]
-    map_x = np.mod(s / texel, size).astype(np.float32)
-    map_y = np.mod(t / texel, size).astype(np.float32)
+    # cv2 wraps any coordinate itself, but stores it as a 16-bit integer part: clip, not mod
+    # (100x faster); clipped values only occur where the ray misses, which is masked anyway.
+    scale = np.float32(1.0 / texel)
+    map_x = np.clip(s * scale, -30000.0, 30000.0).astype(np.float32, copy=False)
+    map_y = np.clip(t * scale, -30000.0, 30000.0).astype(np.float32, copy=False)
     return cv2.remap(
         texture, map_x, map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
     )
@@ -174,10 +176,10 @@ class _Rectangle:
     axis2: np.ndarray
     half1: float
     half2: float
+    normal: np.ndarray = dataclasses.field(init=False)
 
-    @property
-    def normal(self) -> np.ndarray:
-        return np.cross(self.axis1, self.axis2)
+    def __post_init__(self):
+        object.__setattr__(self, "normal", np.cross(self.axis1, self.axis2))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -267,55 +269,64 @@ def _pixel_box(obj: _Object, origin_x: float, cx: float, cy: float, config) -> t
 
 
 def _intersect_rectangle(face: _Rectangle, origin, dx, dy):
-    """Depth (inf on a miss) and surface coordinates of rays (dx, dy, 1) from `origin`."""
-    normal = face.normal
-    denom = normal[0] * dx + normal[1] * dy + normal[2]
-    offset = face.centre - origin
+    """Depth (inf on a miss) and surface coordinates of rays (dx, dy, 1) from `origin`.
+
+    Scalars are Python floats so that float32 ray arrays stay float32 (NumPy 2 promotion)."""
+    nx, ny, nz = face.normal.tolist()
+    ox, oy, oz = (face.centre - origin).tolist()
+    a1x, a1y, a1z = face.axis1.tolist()
+    a2x, a2y, a2z = face.axis2.tolist()
+    denom = nx * dx + ny * dy + nz
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.dot(normal, offset) / denom
-    rel_x, rel_y, rel_z = t * dx - offset[0], t * dy - offset[1], t - offset[2]
-    s1 = rel_x * face.axis1[0] + rel_y * face.axis1[1] + rel_z * face.axis1[2]
-    s2 = rel_x * face.axis2[0] + rel_y * face.axis2[1] + rel_z * face.axis2[2]
+        t = (nx * ox + ny * oy + nz * oz) / denom
+    rel_x, rel_y, rel_z = t * dx - ox, t * dy - oy, t - oz
+    s1 = rel_x * a1x + rel_y * a1y + rel_z * a1z
+    s2 = rel_x * a2x + rel_y * a2y + rel_z * a2z
     hit = (t > 0) & (np.abs(s1) <= face.half1) & (np.abs(s2) <= face.half2)
-    return np.where(hit, t, np.inf), s1, s2
+    return np.where(hit, t, np.float32(np.inf)), s1, s2
 
 
 def _intersect_sphere(obj: _Object, origin, dx, dy):
-    oc = origin - obj.centre
+    ocx, ocy, ocz = (origin - obj.centre).tolist()
+    radius = float(obj.radius)
     a = dx * dx + dy * dy + 1.0
-    b = 2.0 * (dx * oc[0] + dy * oc[1] + oc[2])
-    c = float(oc @ oc) - obj.radius**2
+    b = 2.0 * (dx * ocx + dy * ocy + ocz)
+    c = ocx * ocx + ocy * ocy + ocz * ocz - radius**2
     disc = b * b - 4.0 * a * c
     t = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
     hit = (disc >= 0) & (t > 0)
-    depth = np.where(hit, t, np.inf)
-    px, py, pz = origin[0] + t * dx, origin[1] + t * dy, origin[2] + t
-    local = np.stack([px, py, pz], -1) - obj.centre
-    local = local @ obj.rotation / obj.radius  # unit vectors in the texture frame
+    depth = np.where(hit, t, np.float32(np.inf))
+    # Unit normal = (hit point - centre) / radius.
+    normal = np.stack([(t * dx + ocx), (t * dy + ocy), (t + ocz)], -1) / radius
+    local = normal @ obj.rotation.astype(np.float32)  # the texture frame
     lon = np.arctan2(local[..., 0], -local[..., 2])
     lat = np.arcsin(np.clip(local[..., 1], -1.0, 1.0))
-    normal = (np.stack([px, py, pz], -1) - obj.centre) / obj.radius
-    return depth, lon * obj.radius, lat * obj.radius, normal
+    return depth, lon * radius, lat * radius, normal
 
 
 def _shade(albedo, normal, light, ambient):
     """Lambertian shading; `normal` (..., 3) or (3,), `light` points towards the light."""
-    diffuse = np.clip(np.tensordot(normal, -light, axes=([-1], [0])), 0.0, None)
-    return albedo * (ambient + (1.0 - ambient) * np.asarray(diffuse)[..., None])
+    ambient = float(ambient)
+    if np.ndim(normal) == 1:
+        diffuse = max(float(np.dot(normal, -light)), 0.0)
+        return albedo * np.float32(ambient + (1.0 - ambient) * diffuse)
+    diffuse = np.clip(normal @ (-light).astype(np.float32), 0.0, None)
+    return albedo * (ambient + (1.0 - ambient) * diffuse)[..., None]
 
 
 def _render_view(objects, background: _Object, light, ambient, origin, cx, cy, config):
     """Ray-casts one camera: returns (image float32 (H, W, 3) in [0, 1], depth (H, W) m)."""
     height, width, focal = config.height, config.width, config.focal
-    us = (np.arange(width, dtype=np.float64) - cx) / focal
-    vs = (np.arange(height, dtype=np.float64) - cy) / focal
+    # float32 throughout: the ground truth is stored as float32 anyway, and it halves the time.
+    us = ((np.arange(width) - cx) / focal).astype(np.float32)
+    vs = ((np.arange(height) - cy) / focal).astype(np.float32)
     dx_full, dy_full = np.meshgrid(us, vs)
     # The background plane covers every pixel.
     face = background.faces[0]
     depth, s1, s2 = _intersect_rectangle(face, origin, dx_full, dy_full)
     image = _sample_texture(background.texture, s1, s2, background.texel)
     image = _shade(image, _facing(face.normal, face.centre), light, ambient)
-    zbuf = depth.astype(np.float64)
+    zbuf = depth.astype(np.float32)
     for obj in objects:
         box = _pixel_box(obj, origin[0], cx, cy, config)
         if box is None:
@@ -352,8 +363,8 @@ def _facing(normal, point):
 def _composite(zbuf, image, box, depth, colour, front):
     v0, v1, u0, u1 = box
     zview, iview = zbuf[v0:v1, u0:u1], image[v0:v1, u0:u1]
-    zview[front] = depth[front]
-    iview[front] = colour[front]
+    np.copyto(zview, depth, where=front)
+    np.copyto(iview, colour, where=front[..., None])
 
 
 def _build_scene(rng: np.random.Generator, config: SyntheticConfig):
@@ -396,15 +407,15 @@ def render_scene(seed: int | Sequence[int], *, config: SyntheticConfig = Synthet
     right, depth_right = _render_view(
         objects, background, light, ambient, origin_right, cx + config.doffs, cy, config
     )
-    left, right = left * exposure, right * exposure
+    left, right = left * np.float32(exposure), right * np.float32(exposure)
     if config.photometric > 0:
         gain = 1.0 + rng.uniform(-1, 1, 3) * config.photometric
         bias = rng.uniform(-0.5, 0.5) * config.photometric
-        right = right * gain + bias
+        right = right * gain.astype(np.float32) + np.float32(bias)
     if config.noise_std > 0:
         sigma = config.noise_std / 255.0
-        left = left + rng.normal(0.0, sigma, left.shape)
-        right = right + rng.normal(0.0, sigma, right.shape)
+        left = left + np.float32(sigma) * rng.standard_normal(left.shape, dtype=np.float32)
+        right = right + np.float32(sigma) * rng.standard_normal(right.shape, dtype=np.float32)
     return SyntheticScene(
         left=_to_uint8(left),
         right=_to_uint8(right),
