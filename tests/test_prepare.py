@@ -146,3 +146,15 @@ def test_sigkill_during_prepare_then_rerun_completes(tmp_path):
     ids = [e["id"] for e in pipeline.iterate_examples(target, split="all")]
     assert len(ids) == len(set(ids)) == 20
     assert [p.name for p in tmp_path.iterdir()] == [target.name]  # no leftovers
+
+
+@pytest.mark.slow
+def test_beam_runner_writes_the_same_data_set(tiny, tmp_path):
+    pytest.importorskip("apache_beam")
+    built = prepare_dataset("synthetic", data_dir=tmp_path / "beam", seed=3, num_folds=3,
+                            test_fraction=0.34, workers=2, runner="beam", **TINY)
+    assert pipeline.dataset_info(built)["splits"] == {"train": 4, "test": 2}
+    local = {e["id"]: e for e in pipeline.iterate_examples(tiny, split="all")}
+    for ex in pipeline.iterate_examples(built, split="all"):
+        for name in ("left", "right", "disparity_backbone", "backbone_valid", "depth_gt", "fold"):
+            np.testing.assert_array_equal(ex[name], local[ex["id"]][name], err_msg=name)

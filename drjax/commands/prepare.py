@@ -18,6 +18,11 @@ def configure(parser):
     parser.add_argument("--test-fraction", type=float, default=0.2)
     parser.add_argument("--workers", type=int, help="processes (default: all cores)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing data set")
+    parser.add_argument("--runner", choices=("local", "beam"), default="local",
+                        help="local: a process pool; beam: TFDS's Apache Beam path (drjax[beam])")
+    parser.add_argument("--beam-option", action="append", default=None, metavar="FLAG",
+                        help="a Beam pipeline flag, repeatable (default: DirectRunner with "
+                        "--workers processes), e.g. --beam-option=--runner=DataflowRunner")
     camera = parser.add_argument_group("calibration (synthetic, folder, middlebury-v2, sceneflow)")
     camera.add_argument("--focal", type=float, help="focal length, px")
     camera.add_argument("--baseline", type=float, help="baseline, metres")
@@ -54,7 +59,8 @@ def run(args) -> int:
         backbone_dir=args.backbone_dir, num_examples=args.num_examples, height=args.height,
         width=args.width, seed=args.seed, num_folds=args.num_folds,
         test_fraction=args.test_fraction, workers=args.workers, overwrite=args.overwrite,
-        backbone_options=backbone_options, **options,
+        backbone_options=backbone_options, runner=args.runner, beam_options=args.beam_option,
+        **options,
     )
     from drjax.data.pipeline import dataset_info
 

@@ -67,16 +67,22 @@ def _index(path: pathlib.Path, split: str) -> list[tuple[str, int]]:
     return [(_text(source[i]["id"]), int(source[i]["fold"])) for i in range(len(source))]
 
 
-def write_index(data_dir) -> pathlib.Path:
-    """Writes the (id, fold) list of each split, so fold filtering needs no pass over the data."""
+def write_index(data_dir) -> set[tuple[int, int]]:
+    """Writes the (id, fold) list of each split, so fold filtering needs no pass over the data;
+    returns the set of image shapes (H, W) seen."""
     from drjax.data.formats import atomic_write_bytes
 
     path = pathlib.Path(data_dir)
-    index = {}
+    index, shapes = {}, set()
     for split in _present_splits(path):
         source = _data_source(path, split)
-        index[split] = [(_text(source[i]["id"]), int(source[i]["fold"])) for i in range(len(source))]
-    return atomic_write_bytes(path / INDEX_FILE, json.dumps(index).encode())
+        index[split] = []
+        for i in range(len(source)):
+            record = source[i]
+            index[split].append((_text(record["id"]), int(record["fold"])))
+            shapes.add(tuple(np.shape(record["disparity_gt"])))
+    atomic_write_bytes(path / INDEX_FILE, json.dumps(index).encode())
+    return shapes
 
 
 def _present_splits(path: pathlib.Path) -> list[str]:

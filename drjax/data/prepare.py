@@ -167,6 +167,8 @@ def prepare_dataset(
     workers: int | None = None,
     overwrite: bool = False,
     backbone_options: dict | None = None,
+    runner: str = "local",
+    beam_options=None,
     **options,
 ) -> pathlib.Path:
     """Builds the prepared data set of `source` in `data_dir` and returns its path.
@@ -184,10 +186,14 @@ def prepare_dataset(
       workers: processes that read and run the backbone (default: all cores).
       overwrite: replace an existing prepared data set.
       backbone_options: keyword options of the backbone (e.g. num_disparities for sgbm).
+      runner: "local" (a process pool) or "beam" (TFDS's Apache Beam path; extra drjax[beam]).
+      beam_options: Beam pipeline flags (default: DirectRunner, `workers` processes).
       **options: the reader's options (e.g. focal, baseline, mask, left_glob, calib).
     """
     from drjax.data.readers import open_reader
 
+    if runner not in ("local", "beam"):
+        raise ConfigError(f"runner must be 'local' or 'beam', got {runner!r}")
     if int(num_folds) < 1:
         raise ConfigError(f"num_folds must be >= 1, got {num_folds}")
     if not 0.0 <= float(test_fraction) < 1.0:
@@ -224,7 +230,14 @@ def prepare_dataset(
     temp = target.parent / f"{_temp_prefix(target)}{os.getpid()}-{uuid.uuid4().hex[:6]}"
     temp.mkdir()
     try:
-        built = _build(temp, reader, backbone_spec, by_split, metadata, workers)
+        if runner == "beam":
+            from drjax.data.beam import build_with_beam
+
+            built = build_with_beam(temp, reader, backbone_spec, by_split, metadata,
+                                    workers=workers, beam_options=beam_options)
+        else:
+            built = _build(temp, reader, backbone_spec, by_split, metadata, workers)
+        _finish(built, metadata)
         _install(built, target)
     finally:
         shutil.rmtree(temp, ignore_errors=True)
@@ -251,7 +264,6 @@ def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.
 
     tfds.disable_progress_bar()
     total = sum(len(v) for v in by_split.values())
-    shapes = set()
     progress = tqdm(total=total, desc="drjax prepare", unit="pair", disable=None)
     pool = None
     if workers > 1:
@@ -266,8 +278,6 @@ def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.
     def split_factory(tasks):
         def generate():
             for record in map_fn(tasks):
-                shapes.add(record["disparity_gt"].shape)
-                metadata["image_shape"] = list(next(iter(shapes))) if len(shapes) == 1 else None
                 progress.update(1)
                 yield record["id"], record
         return generate
@@ -286,13 +296,17 @@ def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.
         if pool is not None:
             pool.terminate()
             pool.join()
-    built = temp / DATASET_NAME / DATASET_VERSION
-    if not (built / COMPLETE_MARKER).is_file():  # pragma: no cover - TFDS contract
-        raise RuntimeError(f"TFDS did not write {built / COMPLETE_MARKER}")
-    # TFDS saved the metadata before the examples were made; the image shape is known now.
+    return temp / DATASET_NAME / DATASET_VERSION
+
+
+def _finish(built: pathlib.Path, metadata: dict) -> None:
+    """Writes the id/fold index and the final metadata (TFDS saved it before the examples were
+    made, so the image shape is only known now)."""
     from drjax.data import pipeline
     from drjax.data.formats import atomic_write_bytes
 
+    if not (built / COMPLETE_MARKER).is_file():  # pragma: no cover - TFDS contract
+        raise RuntimeError(f"TFDS did not write {built / COMPLETE_MARKER}")
+    shapes = pipeline.write_index(built)
+    metadata = dict(metadata, image_shape=list(next(iter(shapes))) if len(shapes) == 1 else None)
     atomic_write_bytes(built / "metadata.json", json.dumps(metadata).encode())
-    pipeline.write_index(built)
-    return built

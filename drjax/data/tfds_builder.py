@@ -56,6 +56,14 @@ class DrjaxStereo(tfds.core.GeneratorBasedBuilder):
             metadata=self._drjax_metadata,
         )
 
+    # TFDS prints "Downloading and preparing ... to <temporary folder>" to stdout; prepare
+    # reports the final folder itself.
+    def _log_download_bytes(self):
+        pass
+
+    def _log_download_done(self):
+        pass
+
     def _split_generators(self, dl_manager):
         return {name: self._generate_examples(name) for name in self._split_factories}
 
