@@ -172,7 +172,8 @@ def evaluation_mask_for(example: Mapping[str, Any], *, max_depth: float,
                              "pass max_disparity explicitly")
         max_disparity = float(np.asarray(example["max_disparity"]))
     mask = losses.evaluation_mask(
-        np.asarray(example["depth_gt"], np.float32), np.asarray(example["disparity_gt"], np.float32),
+        np.asarray(example["depth_gt"], np.float32),
+        np.asarray(example["disparity_gt"], np.float32),
         max_depth=float(max_depth), max_disparity=float(max_disparity),
     )
     return np.asarray(mask) & (np.asarray(example["valid"]) > 0), float(max_disparity)
@@ -216,11 +217,27 @@ def evaluate(
       EvaluationResult. Images without any counted pixel are listed with num_pixels 0 and left
       out of the means.
     """
+    return evaluate_predictions(predict_examples(model, params, examples), max_depth=max_depth,
+                                max_disparity=max_disparity, on_image=on_image,
+                                progress=progress)
+
+
+def evaluate_predictions(
+    pairs: Iterable[tuple[Mapping[str, np.ndarray], Mapping[str, np.ndarray]]],
+    *,
+    max_depth: float = 100.0,
+    max_disparity: float | None = None,
+    on_image: Callable[[Mapping, dict, np.ndarray], None] | None = None,
+    progress: bool = True,
+) -> EvaluationResult:
+    """`evaluate` on given (example, prediction) pairs; a prediction holds (H, W) "depth",
+    "disparity" (the refined estimate) and "depth_backbone", as `make_predict_fn` returns."""
     from tqdm import tqdm
 
     rows = []
-    for example, prediction in tqdm(predict_examples(model, params, examples), desc="eval",
-                                    unit="img", disable=None if progress else True):
+    for example, prediction in tqdm(pairs, desc="eval", unit="img",
+                                    disable=None if progress else True):
+        _check_example(example)
         mask, used_max_disparity = evaluation_mask_for(
             example, max_depth=max_depth, max_disparity=max_disparity)
         values = _both_metrics(
@@ -238,6 +255,19 @@ def evaluate(
         if on_image is not None:
             on_image(example, prediction, mask)
     return EvaluationResult(rows=rows, summary=summarize(rows, max_depth=max_depth))
+
+
+def clamped_backbone(example: Mapping[str, np.ndarray], *, max_input_depth: float
+                     ) -> dict[str, np.ndarray]:
+    """The prediction of "no network, backbone depth clamped at max_input_depth metres": the
+    part of a clamping model's gain that needs no learning."""
+    camera = {key: float(np.asarray(example.get(key, 0.0)))
+              for key in ("focal", "baseline", "doffs")}
+    depth_backbone = np.asarray(geometry.disparity_to_depth(
+        np.asarray(example["disparity_backbone"], np.float32), **camera))
+    depth = np.where(depth_backbone > 0, np.minimum(depth_backbone, max_input_depth), 0.0)
+    return {"depth": depth, "depth_backbone": depth_backbone,
+            "disparity": np.asarray(geometry.depth_to_disparity(depth, **camera))}
 
 
 def summarize(rows: Sequence[Mapping[str, Any]], *, max_depth: float) -> dict[str, Any]:

@@ -53,7 +53,9 @@ def quadratic_plot(
     """
     plt = _pyplot()
     figure, axes = plt.subplots(figsize=(6.4, 4.2))
-    grid = np.linspace(0.0, float(np.max(centres)) + 0.5, 200)
+    drawn = np.isfinite(np.stack([np.asarray(v, float) for v in medians.values()])).any(axis=0)
+    top = float(np.max(np.asarray(centres)[drawn])) if drawn.any() else float(np.max(centres))
+    grid = np.linspace(0.0, top + 0.5, 200)  # the fits only where there are data
     for index, (label, values) in enumerate(medians.items()):
         colour = f"C{index}"
         values = np.asarray(values, dtype=float)
@@ -95,8 +97,8 @@ def shading_panel(
     panel_width = 3.2
     figure, axes = plt.subplots(len(rows), columns, squeeze=False, figsize=(
         columns * panel_width, len(rows) * height * panel_width / max(width, 1) + 0.5))
-    for row_axes, (name, panels) in zip(axes, rows):
-        for column, (ax, image) in enumerate(zip(row_axes, panels)):
+    for row_axes, (name, panels) in zip(axes, rows, strict=True):
+        for column, (ax, image) in enumerate(zip(row_axes, panels, strict=True)):
             image = np.asarray(image)
             image = image / 255.0 if image.dtype == np.uint8 else image
             ax.imshow(np.clip(image, 0.0, 1.0), cmap="gray", vmin=0.0, vmax=1.0,

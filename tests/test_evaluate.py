@@ -179,3 +179,17 @@ def test_markdown_table_with_spread_and_percent():
     assert row.startswith("| X | 0.250 ± 0.020 | 0.500 ± 0.010 |")
     assert "25.0 ± 2.0 %" in row and "50.0 ± 1.0 %" in row
     assert "Depth error (m) -50.0 %" in evaluate.change_line(summary)
+
+
+def test_clamped_backbone_caps_depth_and_keeps_disparity_consistent():
+    example = make_example(12)
+    example["disparity_backbone"][0, :4] = 0.1  # 250 m
+    prediction = evaluate.clamped_backbone(example, max_input_depth=100.0)
+    assert prediction["depth_backbone"][0, 0] == pytest.approx(250.0, rel=1e-5)
+    assert prediction["depth"][0, 0] == pytest.approx(100.0)
+    assert prediction["disparity"][0, 0] == pytest.approx(0.25, rel=1e-5)
+    near = example["disparity_backbone"] > 1.0
+    np.testing.assert_allclose(prediction["disparity"][near],
+                               example["disparity_backbone"][near], rtol=1e-5)
+    result = evaluate.evaluate_predictions([(example, prediction)], progress=False)
+    assert result.summary["refined"]["epe"] <= result.summary["backbone"]["epe"]

@@ -11,8 +11,8 @@ from drjax.experiments import ablation, analysis, crosscal, kfold, results
 
 
 def summary(backbone, refined):
-    return {"backbone": dict(zip(evaluate.METRIC_NAMES, backbone)),
-            "refined": dict(zip(evaluate.METRIC_NAMES, refined)),
+    return {"backbone": dict(zip(evaluate.METRIC_NAMES, backbone, strict=True)),
+            "refined": dict(zip(evaluate.METRIC_NAMES, refined, strict=True)),
             "num_images": 2, "protocol": {"max_depth": 100.0, "max_disparity": 128.0}}
 
 
@@ -97,7 +97,8 @@ def test_ablation_improvement_and_table():
     assert report["improvement"]["multiplicative"] == pytest.approx(0.25)
     assert report["improvement"]["additive"] == pytest.approx(-0.1)
     text = ablation.ablation_markdown(report, label="SGBM")
-    assert "| Multiplicative (paper) | 25.0 % |" in text and "| Additive (naive) | -10.0 % |" in text
+    assert "| Multiplicative (paper) | 25.0 % |" in text
+    assert "| Additive (naive) | -10.0 % |" in text
     assert "7 steps" in text
 
 

@@ -104,6 +104,20 @@ def evaluate_checkpoint(workdir, data_dir, *, split: str = "test", folds=None,
                              max_disparity=max_disparity, on_image=on_image, progress=progress)
 
 
+def evaluate_clamp_only(data_dir, *, max_input_depth: float, split: str = "test",
+                        max_depth: float = 100.0, max_disparity: float | None = None,
+                        progress: bool = True):
+    """The backbone with its depth clamped at `max_input_depth` metres and no network: what a
+    model's input clamp alone achieves (the "refined" entries of the result)."""
+    from drjax import evaluate
+    from drjax.data import pipeline
+
+    pairs = ((example, evaluate.clamped_backbone(example, max_input_depth=max_input_depth))
+             for example in pipeline.iterate_examples(str(data_dir), split=split))
+    return evaluate.evaluate_predictions(pairs, max_depth=max_depth, max_disparity=max_disparity,
+                                         progress=progress)
+
+
 def backbone_label(data_dir) -> str:
     """The row label of a data set's backbone ("SGBM", "files", ...)."""
     from drjax.data import pipeline

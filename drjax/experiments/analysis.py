@@ -110,14 +110,17 @@ def write_quadratic(analysis: Mapping[str, Any], out_dir: os.PathLike | str, *,
     """quadratic.json and quadratic.png (the Fig. 2 plot) in `out_dir`."""
     out_dir = pathlib.Path(out_dir)
     names = {"backbone": label, "refined": f"{label} + DR"}
-    medians = {names[k]: np.array([np.nan if v is None else v for v in vals], float)
+    fitted = np.asarray(analysis["counts"]) >= analysis.get("min_count", 1)
+    # Only the bins the fit used are drawn: a 3-pixel bin's median is noise.
+    medians = {names[k]: np.where(fitted, [np.nan if v is None else v for v in vals], np.nan)
                for k, vals in analysis["median_error"].items()}
     coefficients = {names[k]: (v["a"], v["b"], v["c"])
                     for k, v in analysis["coefficients"].items()}
     return {
         "json": write_json(out_dir / "quadratic.json", dict(analysis)),
-        "png": figures.quadratic_plot(out_dir / "quadratic.png", np.array(analysis["centres"]),
-                                      medians, coefficients),
+        "png": figures.quadratic_plot(
+            out_dir / "quadratic.png", np.array(analysis["centres"]), medians, coefficients,
+            title=f"Median depth error per {analysis['bin_width']:g} m bin of true depth"),
     }
 
 

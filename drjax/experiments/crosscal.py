@@ -65,6 +65,8 @@ def crosscal_markdown(report: Mapping[str, Any]) -> str:
         role = "training camera" if index == 0 else "other camera"
         rows[f"{name} ({role}: f {camera['focal']:g} px, b {camera['baseline']:g} m, "
              f"f·b {camera['focal_baseline']:.1f})"] = camera
-    lines = [evaluate.markdown_table(rows), "Depth-error improvement over the backbone: " + ", ".join(
-        f"{name} {100.0 * report['cameras'][name]['improvement']:.1f} %" for name in names) + "."]
+    improvements = ", ".join(
+        f"{name} {100.0 * report['cameras'][name]['improvement']:.1f} %" for name in names)
+    lines = [evaluate.markdown_table(rows),
+             f"Depth-error improvement over the backbone: {improvements}."]
     return "\n".join(lines) + "\n"

@@ -9,6 +9,7 @@ a stale claim behind.
 from __future__ import annotations
 
 import datetime
+import json
 import os
 import pathlib
 import platform
@@ -53,12 +54,16 @@ def run_middlebury(setup: default.Setup, root: str, *, kfold_steps: int) -> dict
         zero = _common.evaluate_checkpoint(workdir, data_dir, split="all",
                                            max_depth=setup.max_depth, progress=setup.progress)
         evaluate.write_evaluation(zero, setup.out / "middlebury" / "zero_shot", label=label)
-    with setup.timer.stage("middlebury 4-fold"):
+    previous = setup.out / "middlebury" / "kfold" / "kfold.json"
+    reused = previous.is_file() and json.loads(previous.read_text())[
+        "fine_tuning"]["steps"] == kfold_steps
+    with setup.timer.stage("middlebury 4-fold", skip=reused):
         report = kfold.run_kfold(pretrained=workdir, data_dir=data_dir, split="all",
                                  out_dir=setup.out / "middlebury" / "kfold", steps=kfold_steps,
                                  max_depth=setup.max_depth, label=label, progress=setup.progress)
-    return {"zero_shot": zero, "kfold": report, "camera": _common.dataset_camera(data_dir, split="all"),
-            "label": label}
+    camera = _common.dataset_camera(data_dir, split="all")
+    return {"zero_shot": zero, "kfold": report, "camera": camera, "label": label,
+            "data_dir": data_dir}
 
 
 def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_steps: int = 100,
@@ -66,7 +71,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
                 publish: str | None = None, command: str = "drjax experiment results"
                 ) -> pathlib.Path:
     """Runs everything and writes OUT/RESULTS.md (+ OUT/results/*.png); returns its path."""
-    started = datetime.datetime.now(datetime.timezone.utc)
+    started = datetime.datetime.now(datetime.UTC)
     ablation = default.run_ablation(setup)
     table1 = default.run_eval(setup)
     quadratic = default.run_quadratic(setup)
@@ -74,6 +79,17 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
     cross = default.run_cross_calibration(setup, focal=other_focal, baseline=other_baseline)
     real = run_middlebury(setup, middlebury, kfold_steps=kfold_steps) if middlebury else None
     config = setup.config_for()
+    clamp = config.model.max_input_depth
+    if clamp is not None:  # how much of the gain the clamp alone gives, with no network
+        table1_clamp = _common.evaluate_clamp_only(
+            setup.data(), max_input_depth=clamp, max_depth=setup.max_depth,
+            max_disparity=setup.max_disparity, progress=setup.progress).summary
+        if real is not None:
+            real["clamp"] = _common.evaluate_clamp_only(
+                real["data_dir"], max_input_depth=clamp, split="all",
+                max_depth=setup.max_depth, progress=setup.progress).summary
+    else:
+        table1_clamp = None
     context = {
         "command": command, "hardware": hardware(), "started": started,
         "timings": dict(setup.timer.seconds), "config": config,
@@ -82,7 +98,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
         "label": _common.backbone_label(setup.data()),
     }
     text = render(context, table1=table1, ablation=ablation, quadratic=quadratic, cross=cross,
-                  real=real)
+                  real=real, table1_clamp=table1_clamp)
     figures_dir = setup.out / "results"
     figures_dir.mkdir(parents=True, exist_ok=True)
     for name, relative in FIGURES.items():
@@ -118,7 +134,19 @@ def _verdict(summary: Mapping[str, Any]) -> str:
     return text + "."
 
 
-def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real) -> str:
+def _clamp_rows(label, summary, clamp_summary, clamp) -> tuple[dict, str]:
+    """Table rows with an extra "clamp only" row when the model clamps its input depth."""
+    rows = {label: summary}
+    if clamp_summary is None:
+        return rows, ""
+    rows[f"{label}, depth clamped at {clamp:g} m, no network"] = clamp_summary
+    verdict = _verdict(clamp_summary).replace("Refinement", "The clamp alone")
+    return rows, (f" The second row is the model's input clamp alone (Z_a capped at {clamp:g} m, "
+                  f"no network) in the DR columns: {verdict}")
+
+
+def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
+           table1_clamp=None) -> str:
     """The RESULTS.md text."""
     cfg, label, t = ctx["config"], ctx["label"], ctx["timings"]
     data = ctx["data"]
@@ -142,8 +170,10 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real) 
         "Time per stage (s):", "", "| stage | seconds |", "|---|---|",
         *[f"| {name} | {seconds:.1f} |" for name, seconds in t.items()], "",
         "## Synthetic held-out split (Table 1 layout)", "",
-        evaluate.markdown_table({label: table1}),
-        f"{table1['num_images']} held-out images. {_verdict(table1)}", "",
+        evaluate.markdown_table(_clamp_rows(label, table1, table1_clamp,
+                                            cfg.model.max_input_depth)[0]),
+        f"{table1['num_images']} held-out images. {_verdict(table1)}"
+        + _clamp_rows(label, table1, table1_clamp, cfg.model.max_input_depth)[1], "",
         "Paper, for orientation (SceneFlow, learnt backbones, 30 epochs on a GPU): depth error "
         "-15 % to -39 % without worse EPE or D1.", "",
         "## Ablation: multiplicative vs additive residual (Table 4 layout)", "",
@@ -171,7 +201,7 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real) 
         "with another focal length and baseline (no retraining):", "",
         *cross_lines(cross), "",
     ]
-    lines += _middlebury_section(real)
+    lines += _middlebury_section(real, cfg.model.max_input_depth)
     lines += [
         "## Limits", "",
         "- Training budgets are minutes on 2 CPU cores, not the paper's 30 epochs on a GPU.",
@@ -195,7 +225,8 @@ def _validity_lines(split, label) -> list[str]:
             f" | {100 * split[key]['filled_error_share']:.0f} % |"
             for key, name in (("backbone", label), ("refined", f"{label} + DR"))]
     return [f"Where the error sits: {100 * split['filled_fraction']:.0f} % of the evaluated pixels "
-            f"were left unmatched by {label} and filled; mean absolute depth error (m) on each:", "",
+            f"were left unmatched by {label} and filled; mean absolute depth error (m) on each:",
+            "",
             "| | matched pixels | filled pixels | share of total error on filled |",
             "|---|---|---|---|", *rows, ""]
 
@@ -225,7 +256,7 @@ def cross_lines(cross) -> list[str]:
         f"{name} {_percent(-cross['cameras'][name]['improvement'])}" for name in names) + "."]
 
 
-def _middlebury_section(real) -> list[str]:
+def _middlebury_section(real, clamp) -> list[str]:
     if real is None:
         return ["## Middlebury", "", "Not run (pass --middlebury DIR).", ""]
     zero, report, label = real["zero_shot"].summary, real["kfold"], real["label"]
@@ -237,7 +268,8 @@ def _middlebury_section(real) -> list[str]:
         "disparity into depth, so depth errors are in nominal metres. Ground truth: all pixels "
         "with a known disparity (occluded ones included). Nothing was tuned on these scenes.", "",
         f"Synthetic model applied as is (no fine-tuning, {zero['num_images']} scenes):", "",
-        evaluate.markdown_table({label: zero}), _verdict(zero), "",
+        evaluate.markdown_table(_clamp_rows(label, zero, real.get("clamp"), clamp)[0]),
+        _verdict(zero) + _clamp_rows(label, zero, real.get("clamp"), clamp)[1], "",
         f"4-fold cross-validation over scenes, each fold fine-tuned from the synthetic model for "
         f"{report['fine_tuning']['steps']} steps on the other three scenes (Table 2 layout, mean "
         "± sample std over folds):", "",
