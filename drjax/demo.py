@@ -1,0 +1,265 @@
+"""The main job, `drjax demo`: from nothing to a trained refiner, its table, figures and outputs.
+
+Everything goes under one folder (default ./drjax-demo):
+
+  data/synthetic/      the rendered synthetic world with SGBM disparities (TFDS array_record)
+  runs/multiplicative/ the training workdir: config.json, checkpoints/, metrics.jsonl
+  eval/                metrics.json, per_image.csv, table.md (the paper's Table 1 layout)
+  quadratic/           quadratic.json, quadratic.png (error vs distance, the paper's Fig. 2)
+  shading/             shading.png (the paper's Fig. 1)
+  infer/input, infer/output   a few held-out pairs as files, and what `drjax infer` made of them
+  timings.json         seconds per stage
+
+Time budget: the data set is sized and the training steps are fitted to `minutes`. Training runs
+in two legs: a short probe (the warm-up steps) measures seconds per step on this machine, then
+the run resumes from the probe's checkpoint to the step count that fills the time left after a
+reserve for evaluation and inference. A second `drjax demo` on the same folder reuses the data
+set and a finished run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from drjax.errors import ConfigError
+
+SMOKE_OVERRIDES = (
+    "data.crop_size=(32, 64)", "model.features=(8, 16)", "train.batch_size=4",
+    "train.warmup_steps=2", "train.log_every=2", "train.checkpoint_every=1000",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """Sizes of one demo run."""
+
+    num_examples: int
+    height: int
+    width: int
+    probe_steps: int
+    min_steps: int
+    max_steps: int
+    reserve_seconds: float  # kept for evaluation, figures and inference
+    infer_pairs: int = 3
+
+
+def make_plan(minutes: float, *, smoke: bool, config) -> Plan:
+    """The data size and step bounds for a budget of `minutes` (the config's sizes at >= 8)."""
+    if not minutes > 0:
+        raise ConfigError(f"--minutes must be positive, got {minutes}")
+    spec = config.data.auto_prepare
+    if smoke:
+        return Plan(10, 48, 96, probe_steps=3, min_steps=4, max_steps=8, reserve_seconds=0,
+                    infer_pairs=2)
+    share = min(1.0, minutes / 8.0)
+    return Plan(
+        num_examples=max(40, int(round(int(spec.num_examples) * share))),
+        height=int(spec.height), width=int(spec.width),
+        probe_steps=max(1, int(config.train.warmup_steps)),
+        min_steps=int(config.train.warmup_steps) + 10, max_steps=20000,
+        reserve_seconds=max(40.0, 0.12 * minutes * 60),
+    )
+
+
+class _TimedIterator:
+    """Delegates to a training iterator and records when each batch is taken (one per step)."""
+
+    def __init__(self, iterator):
+        self.iterator, self.times = iterator, []
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        self.times.append(time.perf_counter())
+        return next(self.iterator)
+
+    def get_state(self):
+        return self.iterator.get_state()
+
+    def set_state(self, state):
+        self.iterator.set_state(state)
+
+    def seconds_per_step(self) -> float:
+        gaps = [b - a for a, b in zip(self.times[1:], self.times[2:])]  # after the compile
+        return sorted(gaps)[len(gaps) // 2] if gaps else float("nan")
+
+
+def _train_iterator(config, data_dir):
+    import jax
+
+    from drjax import distributed
+    from drjax.data import pipeline
+
+    batch = distributed.local_batch_size(int(config.train.batch_size),
+                                         device_count=jax.device_count(),
+                                         process_count=jax.process_count())
+    return _TimedIterator(pipeline.make_train_iterator(
+        data_dir, batch_size=batch, crop_size=tuple(config.data.crop_size),
+        seed=int(config.seed), split=config.data.train_split))
+
+
+def train_within(config, workdir, data_dir, *, seconds: float, plan: Plan, say) -> dict:
+    """Trains `config` so that the whole run takes about `seconds`; returns the final metrics."""
+    from drjax.experiments import _common
+    from drjax.train import train_and_evaluate
+
+    final = pathlib.Path(workdir) / "final_metrics.json"
+    if final.is_file():
+        say(f"reusing the finished training run in {workdir}")
+        return json.loads(final.read_text())
+    config.data.dir = str(data_dir)
+    config.eval.max_examples = 0  # the demo evaluates the held-out split itself
+    start = time.perf_counter()
+    probe = config.copy_and_resolve_references()
+    probe.train.steps = plan.probe_steps
+    iterator = _train_iterator(probe, data_dir)
+    train_and_evaluate(probe, workdir, train_iterator=iterator)
+    per_step = iterator.seconds_per_step()
+    first_step = iterator.times[1] - iterator.times[0] if len(iterator.times) > 1 else 0.0
+    left = seconds - (time.perf_counter() - start) - first_step  # the resumed leg recompiles
+    fitted = plan.probe_steps + left / per_step if per_step > 0 else plan.min_steps
+    steps = int(min(plan.max_steps, max(plan.min_steps, fitted)))
+    say(f"training: {per_step:.2f} s/step here, {steps} steps fit the budget")
+    config.train.steps = steps
+    return _common.train(config, workdir) if steps > plan.probe_steps else {}
+
+
+def _held_out_pairs(data_dir, folder: pathlib.Path, count: int) -> list[dict]:
+    """Writes the first `count` held-out pairs as PNG files; returns their cameras."""
+    import numpy as np
+
+    from drjax.data import formats, pipeline
+
+    for side in ("left", "right"):
+        (folder / side).mkdir(parents=True, exist_ok=True)
+    cameras = []
+    for example in pipeline.iterate_examples(str(data_dir), split="test"):
+        name = example["id"].decode() if isinstance(example["id"], bytes) else str(example["id"])
+        name = "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+        formats.write_png(folder / "left" / f"{name}.png", np.asarray(example["left"]))
+        formats.write_png(folder / "right" / f"{name}.png", np.asarray(example["right"]))
+        cameras.append({k: float(np.asarray(example[k])) for k in
+                        ("focal", "baseline", "doffs", "max_disparity")})
+        if len(cameras) >= count:
+            break
+    return cameras
+
+
+def infer_held_out(workdir, data_dir, out: pathlib.Path, *, count: int):
+    """`drjax infer` (SGBM backbone, the data set's camera) on `count` held-out pairs."""
+    from drjax import checkpoints, infer
+    from drjax.backbones import make_backbone
+    from drjax.geometry import Calibration
+
+    cameras = _held_out_pairs(data_dir, out / "input", count)
+    camera = cameras[0]  # the synthetic world has one camera
+    model, params, _ = checkpoints.load_for_inference(workdir)
+    pairs, skipped = infer.match_pairs(str(out / "input" / "left" / "*.png"),
+                                       str(out / "input" / "right" / "*.png"))
+    backbone = make_backbone("sgbm", num_disparities=int(-(-camera["max_disparity"] // 16) * 16))
+    return infer.infer_files(
+        pairs, refiner=infer.BatchRefiner(model, params), backbone=backbone,
+        camera=infer.CameraInfo(Calibration(camera["focal"], camera["baseline"], camera["doffs"])),
+        out_dir=out / "output", save_backbone=True, skipped=skipped,
+    )
+
+
+def evaluate_held_out(workdir, data_dir, out: pathlib.Path, *, label: str, progress: bool
+                      ) -> dict[str, Any]:
+    """One pass over the held-out split: Table 1, the quadratic-error plot and shading images."""
+    from drjax import evaluate
+    from drjax.experiments import _common, analysis
+
+    pool, rows = analysis.PixelPool(), analysis.ShadingRows(3)
+
+    def both(example, prediction, mask):
+        pool(example, prediction, mask)
+        rows(example, prediction, mask)
+
+    result = _common.evaluate_checkpoint(workdir, data_dir, split="test", on_image=both,
+                                         progress=progress)
+    written = {"eval": evaluate.write_evaluation(result, out / "eval", label=label)}
+    pixels = pool.arrays()
+    quadratic = analysis.quadratic_analysis(pixels["gt"], pixels["backbone"], pixels["refined"])
+    written["quadratic"] = analysis.write_quadratic(quadratic, out / "quadratic", label=label)
+    written["shading"] = analysis.write_shading(rows, out / "shading", label=label)
+    return {"summary": result.summary, "written": written, "quadratic": quadratic}
+
+
+def run_demo(
+    out="drjax-demo",
+    *,
+    minutes: float = 9.0,
+    smoke: bool = False,
+    config: str | None = None,
+    overrides: Sequence[str] = (),
+    progress: bool = True,
+    say: Callable[[str], None] = lambda text: print(text, file=sys.stderr),
+) -> dict[str, Any]:
+    """Runs the main job into `out` within about `minutes`; returns the summary and the paths.
+
+    Args:
+      out: output folder (created).
+      minutes: wall-clock budget; more minutes buy more data and training steps.
+      smoke: a tiny data set and network (seconds; for tests).
+      config: config file or configs/ name (default configs/synthetic.py).
+      overrides: "key=value" config overrides applied last.
+    """
+    from drjax import evaluate
+    from drjax.experiments import _common
+
+    started = time.perf_counter()
+    out = pathlib.Path(out).absolute()
+    out.mkdir(parents=True, exist_ok=True)
+    base = _common.load_config(config, list(SMOKE_OVERRIDES if smoke else ()) + list(overrides))
+    plan = make_plan(minutes, smoke=smoke, config=base)
+    timer = _common.Timer(out)
+    label = "SGBM"
+    with timer.stage("prepare"):
+        say(f"[1/4] rendering {plan.num_examples} synthetic {plan.width}x{plan.height} pairs "
+            "and running SGBM")
+        data_dir = _common.prepare_once(
+            out / "data" / "synthetic", source="synthetic", num_examples=plan.num_examples,
+            height=plan.height, width=plan.width, seed=int(base.seed),
+            backbone=str(base.data.auto_prepare.backbone))
+    workdir = out / "runs" / "multiplicative"
+    with timer.stage("train"):
+        seconds = minutes * 60 - (time.perf_counter() - started) - plan.reserve_seconds
+        say(f"[2/4] training the refiner for about {max(seconds, 0) / 60:.1f} min")
+        train_within(base, workdir, data_dir, seconds=seconds, plan=plan, say=say)
+    with timer.stage("evaluate"):
+        say("[3/4] evaluating the held-out split")
+        evaluation = evaluate_held_out(workdir, data_dir, out, label=label, progress=progress)
+    with timer.stage("infer"):
+        say(f"[4/4] drjax infer on {plan.infer_pairs} held-out pairs")
+        report = infer_held_out(workdir, data_dir, out / "infer", count=plan.infer_pairs)
+    summary = evaluation["summary"]
+    table = evaluate.markdown_table({label: summary})
+    elapsed = time.perf_counter() - started
+    lines = [
+        "",
+        f"Held-out synthetic test split: {summary['num_images']} images, depth <= "
+        f"{summary['protocol']['max_depth']:g} m",
+        table.rstrip(),
+        evaluate.change_line(summary),
+        "",
+        f"drjax demo finished in {elapsed / 60:.1f} min. Everything is under {out}:",
+        f"  data set        {data_dir}",
+        f"  checkpoint      {workdir}   (drjax infer --checkpoint {workdir} ...)",
+        f"  metrics         {evaluation['written']['eval'].get('metrics', out / 'eval')}",
+        f"  table           {out / 'eval' / 'table.md'}",
+        f"  quadratic plot  {evaluation['written']['quadratic']['png']}",
+        f"  shading images  {evaluation['written']['shading']}",
+        f"  infer outputs   {report.out_dir}  ({len(report.written)} pairs: "
+        ".npy .png .pfm .ply _preview.png .backbone.npy)",
+        f"  timings         {out / 'timings.json'}",
+    ]
+    return {"summary": summary, "table": table, "text": "\n".join(lines), "out": out,
+            "seconds": elapsed, "infer": report, "quadratic": evaluation["quadratic"]}

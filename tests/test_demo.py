@@ -1,0 +1,65 @@
+"""`drjax demo`: the main job end to end at a tiny size, and its time planning."""
+
+import json
+import re
+
+import cv2
+import numpy as np
+import pytest
+
+from drjax import cli, demo
+from drjax.errors import ConfigError
+from drjax.experiments import _common
+
+
+def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
+    out = tmp_path / "demo out"
+    assert cli.main(["demo", "--out", str(out), "--smoke", "--minutes", "0.3"]) == 0
+    printed = capsys.readouterr().out
+
+    row = next(line for line in printed.splitlines() if line.startswith("| SGBM |"))
+    cells = [c.strip() for c in row.strip("|").split("|")[1:]]
+    values = [float(c.rstrip(" %")) for c in cells]
+    assert len(values) == 10 and all(np.isfinite(values))
+    assert "Depth error (m) with DR" in printed and "D1-3px w/o DR" in printed
+    assert re.search(r"Change with DR \(relative\): Depth error \(m\) [+-]\d+\.\d %", printed)
+
+    metrics = json.loads((out / "eval" / "metrics.json").read_text())
+    assert f"{metrics['backbone']['depth_error']:.3f}" == cells[1]  # the table is metrics.json
+    assert f"{metrics['refined']['epe']:.3f}" == cells[2]
+    assert metrics["num_images"] >= 1
+
+    assert (out / "runs" / "multiplicative" / "config.json").is_file()
+    assert any((out / "runs" / "multiplicative" / "checkpoints").iterdir())
+    assert (out / "data" / "synthetic" / _common.PREPARED_MARKER).is_file()
+    for figure in (out / "quadratic" / "quadratic.png", out / "shading" / "shading.png"):
+        assert cv2.imread(str(figure)).shape[0] > 50
+    stems = sorted(p.stem for p in (out / "infer" / "input" / "left").iterdir())
+    assert len(stems) == 2
+    for stem in stems:
+        depth = np.load(out / "infer" / "output" / f"{stem}.npy")
+        assert depth.shape == (48, 96) and np.isfinite(depth).all()
+        for suffix in (".png", ".pfm", ".ply", "_preview.png", ".backbone.npy"):
+            assert (out / "infer" / "output" / f"{stem}{suffix}").is_file()
+    timings = json.loads((out / "timings.json").read_text())
+    assert set(timings) == {"prepare", "train", "evaluate", "infer"}
+    assert f"Everything is under {out}" in printed
+    assert str(out / "runs" / "multiplicative") in printed
+
+
+def test_plan_trades_minutes_for_data_and_keeps_a_reserve():
+    config = _common.load_config("synthetic")
+    short, full = demo.make_plan(2, smoke=False, config=config), demo.make_plan(9, smoke=False, config=config)
+    assert short.num_examples < full.num_examples == config.data.auto_prepare.num_examples
+    assert short.num_examples >= 40
+    assert full.reserve_seconds == pytest.approx(0.12 * 9 * 60)
+    assert full.probe_steps == config.train.warmup_steps < full.min_steps
+    with pytest.raises(ConfigError, match="--minutes must be positive"):
+        demo.make_plan(0, smoke=False, config=config)
+
+
+def test_step_time_ignores_the_compiling_first_step():
+    timed = demo._TimedIterator(iter(range(10)))
+    assert list(timed) == list(range(10))
+    timed.times = [0.0, 30.0, 31.0, 32.5, 33.5, 34.5]  # 30 s compile, then ~1 s per step
+    assert timed.seconds_per_step() == pytest.approx(1.0)
