@@ -44,7 +44,9 @@ def measure(pairs, height, width, with_sgbm, processes) -> float:
         for i in range(pairs):
             _one(i)
         return pairs / (time.perf_counter() - start)
-    with multiprocessing.get_context("fork").Pool(processes, _init, (height, width, with_sgbm)) as pool:
+    with multiprocessing.get_context("fork").Pool(
+        processes, _init, (height, width, with_sgbm)
+    ) as pool:
         pool.map(_one, range(10_000, 10_000 + processes))  # warm-up
         start = time.perf_counter()
         pool.map(_one, range(pairs), chunksize=1)
@@ -63,14 +65,27 @@ def main(argv=None) -> int:
     for with_sgbm in (False, True):
         for processes in sorted({1, cores}):
             rate = measure(args.pairs, args.height, args.width, with_sgbm, processes)
-            rows.append({"what": "render + SGBM-128" if with_sgbm else "render", "processes": processes,
-                         "pairs_per_s": round(rate, 2)})
-    print(f"synthetic pairs at {args.height}x{args.width} ({args.pairs} pairs per row, {cores} cores)")
+            rows.append(
+                {
+                    "what": "render + SGBM-128" if with_sgbm else "render",
+                    "processes": processes,
+                    "pairs_per_s": round(rate, 2),
+                }
+            )
+    print(
+        f"synthetic pairs at {args.height}x{args.width} ({args.pairs} pairs per row, {cores} cores)"
+    )
     print(f"{'what':<20}{'processes':>10}{'pairs/s':>10}")
     for row in rows:
         print(f"{row['what']:<20}{row['processes']:>10}{row['pairs_per_s']:>10.2f}")
-    result = {"height": args.height, "width": args.width, "pairs": args.pairs, "cores": cores,
-              "machine": platform.processor() or platform.machine(), "rows": rows}
+    result = {
+        "height": args.height,
+        "width": args.width,
+        "pairs": args.pairs,
+        "cores": cores,
+        "machine": platform.processor() or platform.machine(),
+        "rows": rows,
+    }
     with open(args.json, "w") as f:
         json.dump(result, f, indent=2)
     print(f"wrote {args.json}")

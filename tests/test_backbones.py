@@ -42,7 +42,9 @@ def test_sgbm_on_the_synthetic_world():
     assert valid[:, :64].mean() > 0.4
     error = np.abs(disparity - ex.disparity_gt)[valid > 0]
     assert np.median(error) < 0.5
-    np.testing.assert_array_equal(disparity[valid > 0], backbone.raw(ex.left, ex.right)[0][valid > 0])
+    np.testing.assert_array_equal(
+        disparity[valid > 0], backbone.raw(ex.left, ex.right)[0][valid > 0]
+    )
 
 
 def test_sgbm_parameters_are_checked():

@@ -6,12 +6,20 @@ import pytest
 from drjax.data import formats
 from drjax.errors import InputError
 
-KITTI_CALIB = """calib_time: 09-Jan-2012 13:57:47
-corner_dist: 9.950000e-02
-P_rect_00: 7.215377e+02 0.000000e+00 6.095593e+02 0.000000e+00 0.000000e+00 7.215377e+02 1.728540e+02 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00
-P_rect_02: 7.215377e+02 0.000000e+00 6.095593e+02 4.485728e+01 0.000000e+00 7.215377e+02 1.728540e+02 2.163791e-01 0.000000e+00 0.000000e+00 1.000000e+00 2.745884e-03
-P_rect_03: 7.215377e+02 0.000000e+00 6.095593e+02 -3.395242e+02 0.000000e+00 7.215377e+02 1.728540e+02 2.199936e+00 0.000000e+00 0.000000e+00 1.000000e+00 2.729905e-03
-"""
+_ZERO = "0.000000e+00"
+KITTI_CALIB = "\n".join(
+    [
+        "calib_time: 09-Jan-2012 13:57:47",
+        "corner_dist: 9.950000e-02",
+        f"P_rect_00: 7.215377e+02 {_ZERO} 6.095593e+02 {_ZERO} {_ZERO} 7.215377e+02 1.728540e+02 "
+        f"{_ZERO} {_ZERO} {_ZERO} 1.000000e+00 {_ZERO}",
+        f"P_rect_02: 7.215377e+02 {_ZERO} 6.095593e+02 4.485728e+01 {_ZERO} 7.215377e+02 "
+        f"1.728540e+02 2.163791e-01 {_ZERO} {_ZERO} 1.000000e+00 2.745884e-03",
+        f"P_rect_03: 7.215377e+02 {_ZERO} 6.095593e+02 -3.395242e+02 {_ZERO} 7.215377e+02 "
+        f"1.728540e+02 2.199936e+00 {_ZERO} {_ZERO} 1.000000e+00 2.729905e-03",
+        "",
+    ]
+)
 
 MIDDLEBURY_CALIB = """cam0=[4161.221 0 1445.577; 0 4161.221 984.686; 0 0 1]
 cam1=[4161.221 0 1654.636; 0 4161.221 984.686; 0 0 1]
@@ -56,7 +64,10 @@ def test_pfm_hand_written_big_endian_rows_bottom_up(tmp_path):
     [
         (b"", "file is empty"),
         (b"P6\n2 2\n255\n" + bytes(12), "not a PFM file"),
-        (b"Pf\n2 2\n-1.0\n" + bytes(10), "truncated PFM: header says 2 x 2 x 1 float32 \\(16 bytes\\) but only 10"),
+        (
+            b"Pf\n2 2\n-1.0\n" + bytes(10),
+            "truncated PFM: header says 2 x 2 x 1 float32 \\(16 bytes\\) but only 10",
+        ),
         (b"Pf\n1000000 1000000\n-1.0\n" + bytes(64), "claims 1000000 x 1000000 pixels"),
         (b"Pf\ntwo 2\n-1.0\n" + bytes(16), "bad PFM header"),
         (b"Pf\n2 2\n0\n" + bytes(16), "bad PFM scale"),
@@ -100,8 +111,12 @@ def test_png_rgb_gray_and_16_bit_round_trips(tmp_path):
     gray = rng.integers(0, 256, (5, 7), dtype=np.uint8)
     deep = rng.integers(0, 65536, (5, 7), dtype=np.uint16)
     np.testing.assert_array_equal(formats.read_rgb(formats.write_png(tmp_path / "c.png", rgb)), rgb)
-    np.testing.assert_array_equal(formats.read_gray8(formats.write_png(tmp_path / "g.png", gray)), gray)
-    np.testing.assert_array_equal(formats.read_png16(formats.write_png(tmp_path / "d.png", deep)), deep)
+    np.testing.assert_array_equal(
+        formats.read_gray8(formats.write_png(tmp_path / "g.png", gray)), gray
+    )
+    np.testing.assert_array_equal(
+        formats.read_png16(formats.write_png(tmp_path / "d.png", deep)), deep
+    )
 
 
 def test_kitti_disparity_png_is_value_over_256_with_zero_invalid(tmp_path):
@@ -132,7 +147,9 @@ def test_png_bit_depth_and_channel_confusion_is_explained(tmp_path):
 
 @pytest.mark.parametrize("cut", ["empty", "half", "no_end"])
 def test_truncated_and_empty_png_name_the_file(tmp_path, cut):
-    data = formats.encode_png(np.random.default_rng(0).integers(0, 256, (20, 20, 3), dtype=np.uint8))
+    data = formats.encode_png(
+        np.random.default_rng(0).integers(0, 256, (20, 20, 3), dtype=np.uint8)
+    )
     data = {"empty": b"", "half": data[: len(data) // 2], "no_end": data[:-12]}[cut]
     path = tmp_path / "cut.png"
     path.write_bytes(data)
@@ -153,9 +170,12 @@ def test_unicode_and_spaces_in_paths(tmp_path):
     folder = tmp_path / "my dätä 立体"
     folder.mkdir()
     image = np.full((3, 4, 3), 7, np.uint8)
-    np.testing.assert_array_equal(formats.read_rgb(formats.write_png(folder / "left ü.png", image)), image)
-    np.testing.assert_array_equal(formats.read_pfm(formats.write_pfm(folder / "d é.pfm", image[..., 0])),
-                                  image[..., 0])
+    np.testing.assert_array_equal(
+        formats.read_rgb(formats.write_png(folder / "left ü.png", image)), image
+    )
+    np.testing.assert_array_equal(
+        formats.read_pfm(formats.write_pfm(folder / "d é.pfm", image[..., 0])), image[..., 0]
+    )
 
 
 def test_writes_are_atomic(tmp_path, monkeypatch):
@@ -244,7 +264,9 @@ def test_unknown_calibration_format(tmp_path):
 
 
 def test_corrupt_png_body(tmp_path):
-    data = bytearray(formats.encode_png(np.random.default_rng(2).integers(0, 256, (16, 16, 3), dtype=np.uint8)))
+    data = bytearray(
+        formats.encode_png(np.random.default_rng(2).integers(0, 256, (16, 16, 3), dtype=np.uint8))
+    )
     data[40:80] = bytes(40)  # garble the image data, keep the IEND chunk
     path = tmp_path / "garbled.png"
     path.write_bytes(bytes(data))

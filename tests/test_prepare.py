@@ -16,13 +16,22 @@ from drjax.data.prepare import assign_splits, prepare_dataset
 from drjax.errors import InputError
 
 MIDDLEBURY_V2 = pathlib.Path("/work/shared/data/middlebury-v2")
-TINY = dict(num_examples=6, height=48, width=96, focal=120.0, backbone_options={"num_disparities": 16})
+TINY = dict(
+    num_examples=6, height=48, width=96, focal=120.0, backbone_options={"num_disparities": 16}
+)
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    return prepare_dataset("synthetic", data_dir=tmp_path_factory.mktemp("p") / "tiny", seed=3,
-                           num_folds=3, test_fraction=0.34, workers=2, **TINY)
+    return prepare_dataset(
+        "synthetic",
+        data_dir=tmp_path_factory.mktemp("p") / "tiny",
+        seed=3,
+        num_folds=3,
+        test_fraction=0.34,
+        workers=2,
+        **TINY,
+    )
 
 
 def test_synthetic_data_set_from_nothing(tiny):
@@ -37,18 +46,29 @@ def test_synthetic_data_set_from_nothing(tiny):
     assert test_ids == {i for i, (s, _) in expected.items() if s == "test"}
     for ex in examples:
         assert ex["left"].shape == ex["right"].shape == (48, 96, 3) and ex["left"].dtype == np.uint8
-        assert ex["disparity_backbone"].dtype == np.float32 and ex["disparity_backbone"].min() >= 0.5
+        assert (
+            ex["disparity_backbone"].dtype == np.float32 and ex["disparity_backbone"].min() >= 0.5
+        )
         assert set(np.unique(ex["backbone_valid"])) <= {0, 1}
         assert ex["focal"] == np.float32(120.0) and ex["baseline"] == np.float32(0.54)
         assert ex["max_disparity"] == 16.0 and ex["fold"] == expected[ex["id"]][1]
         valid = ex["valid"] > 0
-        np.testing.assert_allclose(ex["depth_gt"][valid] * ex["disparity_gt"][valid], 120 * 0.54, rtol=1e-4)
+        np.testing.assert_allclose(
+            ex["depth_gt"][valid] * ex["disparity_gt"][valid], 120 * 0.54, rtol=1e-4
+        )
     assert not any(p.name.startswith(".tiny.incomplete") for p in tiny.parent.iterdir())
 
 
 def test_one_worker_writes_the_same_examples(tiny, tmp_path):
-    other = prepare_dataset("synthetic", data_dir=tmp_path / "one", seed=3, num_folds=3,
-                            test_fraction=0.34, workers=1, **TINY)
+    other = prepare_dataset(
+        "synthetic",
+        data_dir=tmp_path / "one",
+        seed=3,
+        num_folds=3,
+        test_fraction=0.34,
+        workers=1,
+        **TINY,
+    )
     a = {e["id"]: e for e in pipeline.iterate_examples(tiny, split="all")}
     b = {e["id"]: e for e in pipeline.iterate_examples(other, split="all")}
     assert a.keys() == b.keys()
@@ -68,7 +88,9 @@ def test_assign_splits_is_deterministic_and_balanced():
     # Four scenes, four folds: one each, and one held out when asked.
     four = assign_splits(["a", "b", "c", "d"], num_folds=4, test_fraction=0.0)
     assert sorted(f for _, f in four.values()) == [0, 1, 2, 3]
-    assert [s for s, _ in assign_splits(["a", "b", "c"], num_folds=2, test_fraction=0.1).values()].count("test") == 1
+    assert [
+        s for s, _ in assign_splits(["a", "b", "c"], num_folds=2, test_fraction=0.1).values()
+    ].count("test") == 1
 
 
 def test_existing_or_foreign_folders_are_not_clobbered(tiny, tmp_path):
@@ -89,7 +111,9 @@ def test_overwrite_replaces_and_dead_leftovers_are_removed(tmp_path):
     dead = tmp_path / ".ds.incomplete-999999999-abcdef"
     (dead / "drjax_stereo").mkdir(parents=True)
     bigger = dict(TINY, num_examples=4)
-    prepare_dataset("synthetic", data_dir=target, workers=1, overwrite=True, test_fraction=0.0, **bigger)
+    prepare_dataset(
+        "synthetic", data_dir=target, workers=1, overwrite=True, test_fraction=0.0, **bigger
+    )
     assert pipeline.dataset_info(target)["splits"] == {"train": 4}
     assert not dead.exists()
 
@@ -97,9 +121,25 @@ def test_overwrite_replaces_and_dead_leftovers_are_removed(tmp_path):
 @pytest.mark.skipif(not MIDDLEBURY_V2.is_dir(), reason="shared Middlebury scenes not present")
 def test_cli_prepares_the_middlebury_v2_scenes_with_sgbm(tmp_path, capsys):
     target = tmp_path / "mb"
-    code = main(["prepare", "--source", "middlebury-v2", "--root", str(MIDDLEBURY_V2), "--backbone",
-                 "sgbm", "--num-disparities", "64", "--data-dir", str(target), "--num-folds", "4",
-                 "--test-fraction", "0"])
+    code = main(
+        [
+            "prepare",
+            "--source",
+            "middlebury-v2",
+            "--root",
+            str(MIDDLEBURY_V2),
+            "--backbone",
+            "sgbm",
+            "--num-disparities",
+            "64",
+            "--data-dir",
+            str(target),
+            "--num-folds",
+            "4",
+            "--test-fraction",
+            "0",
+        ]
+    )
     assert code == 0 and "train 4" in capsys.readouterr().out
     examples = {e["id"]: e for e in pipeline.iterate_examples(target, split="train")}
     assert sorted(examples) == ["cones", "teddy", "tsukuba", "venus"]
@@ -112,8 +152,17 @@ def test_cli_prepares_the_middlebury_v2_scenes_with_sgbm(tmp_path, capsys):
 
 
 def test_cli_errors_are_one_line_and_exit_2(tmp_path, capsys):
-    code = main(["prepare", "--source", "folder", "--root", str(tmp_path / "nope"), "--data-dir",
-                 str(tmp_path / "out")])
+    code = main(
+        [
+            "prepare",
+            "--source",
+            "folder",
+            "--root",
+            str(tmp_path / "nope"),
+            "--data-dir",
+            str(tmp_path / "out"),
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.count("\n") == 0
     assert err.startswith("drjax prepare: error:") and "nope" in err and "does not exist" in err
@@ -122,12 +171,36 @@ def test_cli_errors_are_one_line_and_exit_2(tmp_path, capsys):
 
 def test_sigkill_during_prepare_then_rerun_completes(tmp_path):
     target = tmp_path / "killed ds ü"  # spaces and unicode in the path, too
-    command = [sys.executable, "-m", "drjax", "prepare", "--source", "synthetic", "--data-dir",
-               str(target), "--num-examples", "300", "--height", "48", "--width", "96",
-               "--focal", "120", "--num-disparities", "16", "--workers", "2"]
+    command = [
+        sys.executable,
+        "-m",
+        "drjax",
+        "prepare",
+        "--source",
+        "synthetic",
+        "--data-dir",
+        str(target),
+        "--num-examples",
+        "300",
+        "--height",
+        "48",
+        "--width",
+        "96",
+        "--focal",
+        "120",
+        "--num-disparities",
+        "16",
+        "--workers",
+        "2",
+    ]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                               start_new_session=True)
+    process = subprocess.Popen(
+        command,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     deadline = time.time() + 60
     while time.time() < deadline and not list(tmp_path.glob(".killed*incomplete-*/drjax_stereo")):
         time.sleep(0.05)
@@ -151,8 +224,16 @@ def test_sigkill_during_prepare_then_rerun_completes(tmp_path):
 @pytest.mark.slow
 def test_beam_runner_writes_the_same_data_set(tiny, tmp_path):
     pytest.importorskip("apache_beam")
-    built = prepare_dataset("synthetic", data_dir=tmp_path / "beam", seed=3, num_folds=3,
-                            test_fraction=0.34, workers=2, runner="beam", **TINY)
+    built = prepare_dataset(
+        "synthetic",
+        data_dir=tmp_path / "beam",
+        seed=3,
+        num_folds=3,
+        test_fraction=0.34,
+        workers=2,
+        runner="beam",
+        **TINY,
+    )
     assert pipeline.dataset_info(built)["splits"] == {"train": 4, "test": 2}
     local = {e["id"]: e for e in pipeline.iterate_examples(tiny, split="all")}
     for ex in pipeline.iterate_examples(built, split="all"):

@@ -17,7 +17,9 @@ H, W = 6, 8
 
 def _images(rng=None):
     rng = rng or np.random.default_rng(0)
-    return rng.integers(0, 256, (H, W, 3), dtype=np.uint8), rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    return rng.integers(0, 256, (H, W, 3), dtype=np.uint8), rng.integers(
+        0, 256, (H, W, 3), dtype=np.uint8
+    )
 
 
 def _disparity():
@@ -31,8 +33,12 @@ def _disparity():
 def test_shared_middlebury_v2_scenes_load_with_known_ranges():
     reader = open_reader("middlebury-v2", root=MIDDLEBURY_V2)
     assert reader.ids() == ["cones", "teddy", "tsukuba", "venus"]
-    expected = {"tsukuba": ((288, 384), 15), "venus": ((383, 434), 19),
-                "teddy": ((375, 450), 59), "cones": ((375, 450), 59)}
+    expected = {
+        "tsukuba": ((288, 384), 15),
+        "venus": ((383, 434), 19),
+        "teddy": ((375, 450), 59),
+        "cones": ((375, 450), 59),
+    }
     for scene, (shape, max_disparity) in expected.items():
         ex = reader.load(scene)
         assert ex.shape == shape and ex.max_disparity == max_disparity
@@ -188,8 +194,12 @@ def _folder(root: pathlib.Path, count=2, right_shape=(H, W, 3)):
     (root / "right").mkdir()
     rng = np.random.default_rng(3)
     for i in range(count):
-        formats.write_png(root / "left" / f"pair {i}.png", rng.integers(0, 256, (H, W, 3), dtype=np.uint8))
-        formats.write_png(root / "right" / f"pair {i}.png", rng.integers(0, 256, right_shape, dtype=np.uint8))
+        formats.write_png(
+            root / "left" / f"pair {i}.png", rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+        )
+        formats.write_png(
+            root / "right" / f"pair {i}.png", rng.integers(0, 256, right_shape, dtype=np.uint8)
+        )
 
 
 def test_folder_with_globs_unicode_paths_and_flags(tmp_path):
@@ -209,7 +219,9 @@ def test_folder_with_list_file_calib_file_and_ground_truth(tmp_path):
     gt = _disparity()
     gt[0, :2] = [np.nan, -3.0]  # a network's "no value": unknown, not an error
     np.save(tmp_path / "gt0.npy", gt)
-    (tmp_path / "pairs.txt").write_text("# left right disparity\nleft/pair 0.png\tright/pair 0.png\tgt0.npy\n")
+    (tmp_path / "pairs.txt").write_text(
+        "# left right disparity\nleft/pair 0.png\tright/pair 0.png\tgt0.npy\n"
+    )
     (tmp_path / "calib.txt").write_text(MIDDLEBURY_CALIB)
     reader = open_reader("folder", root=tmp_path, list_file="pairs.txt", calib="calib.txt")
     ex = reader.load(reader.ids()[0])
@@ -226,7 +238,9 @@ def test_folder_bad_inputs_name_the_file(tmp_path):
         open_reader("folder", root=empty, focal=1.0, baseline=1.0).ids()
     mismatch = tmp_path / "mismatch"
     _folder(mismatch, right_shape=(H, W + 2, 3))
-    with pytest.raises(InputError, match=r"pair 0\.png: left/right size mismatch: left 8x6, right 10x6"):
+    with pytest.raises(
+        InputError, match=r"pair 0\.png: left/right size mismatch: left 8x6, right 10x6"
+    ):
         open_reader("folder", root=mismatch, focal=1.0, baseline=1.0).load("left/pair 0")
     with pytest.raises(ConfigError, match="needs --focal and --baseline, or --calib"):
         open_reader("folder", root=mismatch).load("left/pair 0")
@@ -252,7 +266,9 @@ def test_example_check_refuses_nan_and_negative_ground_truth():
     left, right = _images()
     bad = _disparity()
     bad[2, 2] = np.nan
-    example = StereoExample("x", left, right, Calibration(1.0, 1.0), disparity_gt=bad, source="a.pfm")
+    example = StereoExample(
+        "x", left, right, Calibration(1.0, 1.0), disparity_gt=bad, source="a.pfm"
+    )
     with pytest.raises(InputError, match=r"a\.pfm: disparity_gt contains NaN or inf"):
         example.check()
     bad[2, 2] = -1.0

@@ -27,8 +27,9 @@ __all__ = ["Backbone", "MIN_DISPARITY", "fill_invalid_along_rows", "make_backbon
 class Backbone(Protocol):
     max_disparity: float
 
-    def __call__(self, left: np.ndarray, right: np.ndarray, calibration, /) -> tuple[np.ndarray, np.ndarray]:
-        ...
+    def __call__(
+        self, left: np.ndarray, right: np.ndarray, calibration, /
+    ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 def make_backbone(name: str, *, backbone_dir=None, **options):
@@ -41,7 +42,9 @@ def make_backbone(name: str, *, backbone_dir=None, **options):
         from drjax.backbones.files import FilesBackbone
 
         if backbone_dir is None:
-            raise ValueError("backbone 'files' needs --backbone-dir (the folder of disparity files)")
+            raise ValueError(
+                "backbone 'files' needs --backbone-dir (the folder of disparity files)"
+            )
         return FilesBackbone(backbone_dir, **options)
     raise ValueError(f"unknown backbone {name!r}; choose 'sgbm' or 'files'")
 
@@ -49,7 +52,9 @@ def make_backbone(name: str, *, backbone_dir=None, **options):
 def run_backbone(backbone, example) -> tuple[np.ndarray, np.ndarray]:
     """Calls `backbone` on a StereoExample and checks its output contract."""
     if getattr(backbone, "needs_example_id", False):
-        disparity, valid = backbone(example.left, example.right, example.calibration, example_id=example.id)
+        disparity, valid = backbone(
+            example.left, example.right, example.calibration, example_id=example.id
+        )
     else:
         disparity, valid = backbone(example.left, example.right, example.calibration)
     disparity = np.asarray(disparity, np.float32)

@@ -27,10 +27,14 @@ def read_disparity_file(path) -> np.ndarray:
     elif suffix == ".png":
         array = formats.read_kitti_disparity(path)[0]
     else:
-        raise InputError(f"unsupported disparity file type {suffix!r} (use {', '.join(SUFFIXES)})", path)
+        raise InputError(
+            f"unsupported disparity file type {suffix!r} (use {', '.join(SUFFIXES)})", path
+        )
     array = np.squeeze(np.asarray(array))
     if array.ndim != 2 or not np.issubdtype(array.dtype, np.number):
-        raise InputError(f"disparity must be a 2-D numeric map, got {array.dtype} {array.shape}", path)
+        raise InputError(
+            f"disparity must be a 2-D numeric map, got {array.dtype} {array.shape}", path
+        )
     return array.astype(np.float32)
 
 
@@ -43,7 +47,9 @@ class FilesBackbone:
 
     needs_example_id = True
 
-    def __init__(self, directory, *, max_disparity: float = 192.0, min_disparity: float = MIN_DISPARITY):
+    def __init__(
+        self, directory, *, max_disparity: float = 192.0, min_disparity: float = MIN_DISPARITY
+    ):
         self.directory = pathlib.Path(directory)
         if not self.directory.is_dir():
             raise InputError("backbone folder does not exist or is not a folder", self.directory)
@@ -64,9 +70,13 @@ class FilesBackbone:
             if path.is_file():
                 return path
         tried = ", ".join(p.name for p in self.candidates(example_id))
-        raise InputError(f"no disparity file for example {example_id!r} (looked for {tried})", self.directory)
+        raise InputError(
+            f"no disparity file for example {example_id!r} (looked for {tried})", self.directory
+        )
 
-    def __call__(self, left, right, calibration=None, *, example_id: str) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(
+        self, left, right, calibration=None, *, example_id: str
+    ) -> tuple[np.ndarray, np.ndarray]:
         path = self.find(example_id)
         disparity = read_disparity_file(path)
         if disparity.shape != tuple(np.shape(left)[:2]):

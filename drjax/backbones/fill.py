@@ -9,7 +9,9 @@ import numpy as np
 MIN_DISPARITY = 0.5
 
 
-def fill_invalid_along_rows(disparity, valid, *, min_disparity: float = MIN_DISPARITY) -> np.ndarray:
+def fill_invalid_along_rows(
+    disparity, valid, *, min_disparity: float = MIN_DISPARITY
+) -> np.ndarray:
     """Fills invalid pixels from the nearest valid pixels in the same row.
 
     Each hole takes the *smaller* of its left and right valid neighbours (the background side,

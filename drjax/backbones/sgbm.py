@@ -48,7 +48,9 @@ class SGBMBackbone:
 
     def __post_init__(self):
         if self.num_disparities <= 0 or self.num_disparities % 16:
-            raise ValueError(f"num_disparities must be a positive multiple of 16, got {self.num_disparities}")
+            raise ValueError(
+                f"num_disparities must be a positive multiple of 16, got {self.num_disparities}"
+            )
         if self.block_size < 1 or self.block_size % 2 == 0:
             raise ValueError(f"block_size must be odd and positive, got {self.block_size}")
         if self.mode not in _MODES:

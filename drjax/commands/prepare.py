@@ -4,13 +4,20 @@ SOURCES = ("synthetic", "sceneflow", "kitti2015", "middlebury2014", "middlebury-
 
 
 def configure(parser):
-    parser.add_argument("--source", required=True, choices=SOURCES, help="where the pairs come from")
+    parser.add_argument(
+        "--source", required=True, choices=SOURCES, help="where the pairs come from"
+    )
     parser.add_argument("--root", help="the source's folder (all sources but synthetic)")
     parser.add_argument("--backbone", default="sgbm", choices=("sgbm", "files"))
-    parser.add_argument("--backbone-dir", help="folder of precomputed disparities (--backbone files)")
+    parser.add_argument(
+        "--backbone-dir", help="folder of precomputed disparities (--backbone files)"
+    )
     parser.add_argument("--data-dir", required=True, help="the data set folder to write")
-    parser.add_argument("--num-examples", type=int, help="synthetic: how many pairs (default 200); "
-                        "others: keep only this many")
+    parser.add_argument(
+        "--num-examples",
+        type=int,
+        help="synthetic: how many pairs (default 200); others: keep only this many",
+    )
     parser.add_argument("--height", type=int, help="synthetic image height (default 256)")
     parser.add_argument("--width", type=int, help="synthetic image width (default 512)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic world")
@@ -18,11 +25,20 @@ def configure(parser):
     parser.add_argument("--test-fraction", type=float, default=0.2)
     parser.add_argument("--workers", type=int, help="processes (default: all cores)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing data set")
-    parser.add_argument("--runner", choices=("local", "beam"), default="local",
-                        help="local: a process pool; beam: TFDS's Apache Beam path (drjax[beam])")
-    parser.add_argument("--beam-option", action="append", default=None, metavar="FLAG",
-                        help="a Beam pipeline flag, repeatable (default: DirectRunner with "
-                        "--workers processes), e.g. --beam-option=--runner=DataflowRunner")
+    parser.add_argument(
+        "--runner",
+        choices=("local", "beam"),
+        default="local",
+        help="local: a process pool; beam: TFDS's Apache Beam path (drjax[beam])",
+    )
+    parser.add_argument(
+        "--beam-option",
+        action="append",
+        default=None,
+        metavar="FLAG",
+        help="a Beam pipeline flag, repeatable (default: DirectRunner with "
+        "--workers processes), e.g. --beam-option=--runner=DataflowRunner",
+    )
     camera = parser.add_argument_group("calibration (synthetic, folder, middlebury-v2, sceneflow)")
     camera.add_argument("--focal", type=float, help="focal length, px")
     camera.add_argument("--baseline", type=float, help="baseline, metres")
@@ -33,10 +49,16 @@ def configure(parser):
     folder.add_argument("--right-glob", help="right images (default right/*.png)")
     folder.add_argument("--disparity-glob", help="optional ground-truth disparities")
     folder.add_argument("--list-file", help="lines 'left right [disparity]' relative to --root")
-    parser.add_argument("--mask", choices=("all", "nonocc"), help="Middlebury: which pixels are valid")
+    parser.add_argument(
+        "--mask", choices=("all", "nonocc"), help="Middlebury: which pixels are valid"
+    )
     parser.add_argument("--num-disparities", type=int, default=128, help="SGBM search range, px")
-    parser.add_argument("--max-disparity", type=float, default=192.0,
-                        help="--backbone files: the network's largest disparity, px")
+    parser.add_argument(
+        "--max-disparity",
+        type=float,
+        default=192.0,
+        help="--backbone files: the network's largest disparity, px",
+    )
 
 
 def run(args) -> int:
@@ -48,18 +70,34 @@ def run(args) -> int:
         backbone_options = {"max_disparity": args.max_disparity}
     options = dict(focal=args.focal, baseline=args.baseline, doffs=args.doffs, mask=args.mask)
     if args.source == "folder":
-        options.update(calib=args.calib, left_glob=args.left_glob, right_glob=args.right_glob,
-                       disparity_glob=args.disparity_glob, list_file=args.list_file)
+        options.update(
+            calib=args.calib,
+            left_glob=args.left_glob,
+            right_glob=args.right_glob,
+            disparity_glob=args.disparity_glob,
+            list_file=args.list_file,
+        )
     else:
         for flag in ("calib", "left_glob", "right_glob", "disparity_glob", "list_file"):
             if getattr(args, flag) is not None:
                 raise ValueError(f"--{flag.replace('_', '-')} only applies to --source folder")
     path = prepare_dataset(
-        args.source, data_dir=args.data_dir, backbone=args.backbone, root=args.root,
-        backbone_dir=args.backbone_dir, num_examples=args.num_examples, height=args.height,
-        width=args.width, seed=args.seed, num_folds=args.num_folds,
-        test_fraction=args.test_fraction, workers=args.workers, overwrite=args.overwrite,
-        backbone_options=backbone_options, runner=args.runner, beam_options=args.beam_option,
+        args.source,
+        data_dir=args.data_dir,
+        backbone=args.backbone,
+        root=args.root,
+        backbone_dir=args.backbone_dir,
+        num_examples=args.num_examples,
+        height=args.height,
+        width=args.width,
+        seed=args.seed,
+        num_folds=args.num_folds,
+        test_fraction=args.test_fraction,
+        workers=args.workers,
+        overwrite=args.overwrite,
+        backbone_options=backbone_options,
+        runner=args.runner,
+        beam_options=args.beam_option,
         **options,
     )
     from drjax.data.pipeline import dataset_info

@@ -15,8 +15,11 @@ DATASET_NAME = "drjax_stereo_beam"
 
 def default_beam_options(workers: int) -> list[str]:
     """DirectRunner flags: `workers` worker processes on this machine."""
-    return ["--runner=DirectRunner", "--direct_running_mode=multi_processing",
-            f"--direct_num_workers={int(workers)}"]
+    return [
+        "--runner=DirectRunner",
+        "--direct_running_mode=multi_processing",
+        f"--direct_num_workers={int(workers)}",
+    ]
 
 
 class _RecordFn:
@@ -53,8 +56,9 @@ class DrjaxStereoBeam(DrjaxStereo):
         )
 
 
-def build_with_beam(temp, reader, backbone_spec, by_split, metadata, *, workers: int,
-                    beam_options=None):
+def build_with_beam(
+    temp, reader, backbone_spec, by_split, metadata, *, workers: int, beam_options=None
+):
     """Builds the data set in `temp` with Beam; returns the folder holding dataset_info.json."""
     try:
         import apache_beam  # noqa: F401
@@ -67,8 +71,14 @@ def build_with_beam(temp, reader, backbone_spec, by_split, metadata, *, workers:
 
     tfds.disable_progress_bar()
     options = PipelineOptions(list(beam_options or default_beam_options(workers)))
-    builder = DrjaxStereoBeam(tasks=by_split, reader=reader, backbone_spec=backbone_spec,
-                              metadata=metadata, data_dir=str(temp), file_format="array_record")
+    builder = DrjaxStereoBeam(
+        tasks=by_split,
+        reader=reader,
+        backbone_spec=backbone_spec,
+        metadata=metadata,
+        data_dir=str(temp),
+        file_format="array_record",
+    )
     builder.download_and_prepare(
         download_dir=str(temp / "downloads"),
         download_config=tfds.download.DownloadConfig(try_download_gcs=False, beam_options=options),

@@ -80,7 +80,7 @@ def read_pfm(path) -> np.ndarray:
         raise InputError(f"bad PFM scale {scale!r} (must be non-zero)", path)
     channels = 3 if magic == b"PF" else 1
     expected = width * height * channels * 4
-    body = data[match.end():]
+    body = data[match.end() :]
     if len(body) < expected:
         raise InputError(
             f"truncated PFM: header says {width} x {height} x {channels} float32 "
@@ -154,7 +154,9 @@ def read_gray8(path) -> np.ndarray:
         )
     if image.ndim == 3:
         colour = image[..., :3]
-        if np.array_equal(colour[..., 0], colour[..., 1]) and np.array_equal(colour[..., 0], colour[..., 2]):
+        if np.array_equal(colour[..., 0], colour[..., 1]) and np.array_equal(
+            colour[..., 0], colour[..., 2]
+        ):
             return np.ascontiguousarray(colour[..., 0])  # a grey palette: exact values
         image = cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
     return image
@@ -165,11 +167,13 @@ def read_png16(path) -> np.ndarray:
     image = _decode_png(path)
     if image.dtype != np.uint16:
         raise InputError(
-            f"is an 8-bit image, expected a 16-bit single-channel PNG (KITTI disparity = value/256)",
+            "is an 8-bit image, expected a 16-bit single-channel PNG (KITTI disparity = value/256)",
             path,
         )
     if image.ndim != 2:
-        raise InputError(f"has {image.shape[2]} channels, expected a single-channel 16-bit PNG", path)
+        raise InputError(
+            f"has {image.shape[2]} channels, expected a single-channel 16-bit PNG", path
+        )
     return image
 
 
@@ -217,7 +221,9 @@ def _parse_key_values(path, separator: str) -> dict[str, str]:
 
 def _numbers(path, key: str, text: str, count: int | None = None) -> np.ndarray:
     try:
-        values = np.array([float(v) for v in text.replace("[", " ").replace("]", " ").replace(";", " ").split()])
+        values = np.array(
+            [float(v) for v in text.replace("[", " ").replace("]", " ").replace(";", " ").split()]
+        )
     except ValueError:
         raise InputError(f"field {key!r} is not a list of numbers: {text[:60]!r}", path) from None
     if count is not None and values.size != count:

@@ -49,7 +49,9 @@ def dataset_info(data_dir) -> dict:
     path = _dataset_dir(data_dir)
     info = _read_json(path / "dataset_info.json")
     metadata = _read_json(path / "metadata.json") if (path / "metadata.json").is_file() else {}
-    splits = {s["name"]: sum(int(n) for n in s.get("shardLengths", [])) for s in info.get("splits", [])}
+    splits = {
+        s["name"]: sum(int(n) for n in s.get("shardLengths", [])) for s in info.get("splits", [])
+    }
     return {**metadata, "splits": splits, "path": str(path), "version": info.get("version")}
 
 
@@ -87,7 +89,9 @@ def write_index(data_dir) -> set[tuple[int, int]]:
 
 def _present_splits(path: pathlib.Path) -> list[str]:
     info = _read_json(path / "dataset_info.json")
-    return [s["name"] for s in info.get("splits", []) if sum(int(n) for n in s.get("shardLengths", []))]
+    return [
+        s["name"] for s in info.get("splits", []) if sum(int(n) for n in s.get("shardLengths", []))
+    ]
 
 
 def _selected_splits(path: pathlib.Path, split: str) -> list[str]:
@@ -145,7 +149,9 @@ class _Subset:
         return _to_numpy(self._source[self._indices[index]])
 
 
-def crop_and_augment(example: dict, rng: np.random.Generator, *, crop_size, augment: bool = True) -> dict:
+def crop_and_augment(
+    example: dict, rng: np.random.Generator, *, crop_size, augment: bool = True
+) -> dict:
     """A random (h, w) crop of every map, the same window in both views, as float32 training
     inputs; with `augment`, brightness/contrast/gamma shared by both views and up to +-2 % gain
     difference between them. Disparity needs no change: both views are cut at the same columns.
@@ -223,8 +229,10 @@ def make_train_iterator(
     dataset = (
         grain.MapDataset.source(_Subset(path, names[0], local))
         .shuffle(seed=int(seed) % 2**32)
-        .random_map(lambda ex, rng: crop_and_augment(ex, rng, crop_size=crop, augment=augment),
-                    seed=(int(seed) + 1) % 2**32)
+        .random_map(
+            lambda ex, rng: crop_and_augment(ex, rng, crop_size=crop, augment=augment),
+            seed=(int(seed) + 1) % 2**32,
+        )
         .repeat(num_epochs)
         .batch(int(batch_size), drop_remainder=True)
     )

@@ -106,9 +106,13 @@ def _check_target(target: pathlib.Path, overwrite: bool) -> None:
         raise InputError("exists and is not a folder", target)
     if (target / COMPLETE_MARKER).exists():
         if not overwrite:
-            raise InputError("already holds a prepared data set (pass --overwrite to replace it)", target)
+            raise InputError(
+                "already holds a prepared data set (pass --overwrite to replace it)", target
+            )
     elif target.exists() and any(target.iterdir()):
-        raise InputError("folder is not empty and is not a prepared data set; refusing to write into it", target)
+        raise InputError(
+            "folder is not empty and is not a prepared data set; refusing to write into it", target
+        )
     parent = target.parent
     parent.mkdir(parents=True, exist_ok=True)
     if not os.access(parent, os.W_OK):
@@ -123,7 +127,7 @@ def _remove_dead_leftovers(target: pathlib.Path) -> None:
     """Deletes temporary folders of earlier runs on this target whose process has died."""
     for path in target.parent.glob(_temp_prefix(target) + "*"):
         try:
-            pid = int(path.name[len(_temp_prefix(target)):].split("-")[0])
+            pid = int(path.name[len(_temp_prefix(target)) :].split("-")[0])
             os.kill(pid, 0)
             alive = pid != os.getpid()
         except (ValueError, ProcessLookupError):
@@ -202,12 +206,25 @@ def prepare_dataset(
     _check_target(target, overwrite)
     _remove_dead_leftovers(target)
 
-    reader = open_reader(source, root=root, num_examples=num_examples, height=height,
-                         width=width, seed=seed, **options)
+    reader = open_reader(
+        source,
+        root=root,
+        num_examples=num_examples,
+        height=height,
+        width=width,
+        seed=seed,
+        **options,
+    )
     if callable(backbone):
-        backbone_spec, backbone_name = backbone, getattr(backbone, "__name__", type(backbone).__name__)
+        backbone_spec, backbone_name = (
+            backbone,
+            getattr(backbone, "__name__", type(backbone).__name__),
+        )
     else:
-        backbone_spec, backbone_name = (backbone, backbone_dir, dict(backbone_options or {})), backbone
+        backbone_spec, backbone_name = (
+            (backbone, backbone_dir, dict(backbone_options or {})),
+            backbone,
+        )
     probe = _build_backbone(backbone_spec)  # fail on bad options before any work
     ids = reader.ids()
     assignment = assign_splits(ids, num_folds=int(num_folds), test_fraction=float(test_fraction))
@@ -222,10 +239,15 @@ def prepare_dataset(
 
     workers = max(1, min(int(workers or os.cpu_count() or 1), len(assignment)))
     metadata = {
-        "source": source, "root": None if root is None else str(root), "backbone": backbone_name,
-        "max_disparity": float(probe.max_disparity), "num_folds": int(num_folds),
-        "test_fraction": float(test_fraction), "seed": int(seed),
-        "num_examples": len(assignment), "image_shape": None,
+        "source": source,
+        "root": None if root is None else str(root),
+        "backbone": backbone_name,
+        "max_disparity": float(probe.max_disparity),
+        "num_folds": int(num_folds),
+        "test_fraction": float(test_fraction),
+        "seed": int(seed),
+        "num_examples": len(assignment),
+        "image_shape": None,
     }
     temp = target.parent / f"{_temp_prefix(target)}{os.getpid()}-{uuid.uuid4().hex[:6]}"
     temp.mkdir()
@@ -233,8 +255,15 @@ def prepare_dataset(
         if runner == "beam":
             from drjax.data.beam import build_with_beam
 
-            built = build_with_beam(temp, reader, backbone_spec, by_split, metadata,
-                                    workers=workers, beam_options=beam_options)
+            built = build_with_beam(
+                temp,
+                reader,
+                backbone_spec,
+                by_split,
+                metadata,
+                workers=workers,
+                beam_options=beam_options,
+            )
         else:
             built = _build(temp, reader, backbone_spec, by_split, metadata, workers)
         _finish(built, metadata)
@@ -280,12 +309,15 @@ def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.
             for record in map_fn(tasks):
                 progress.update(1)
                 yield record["id"], record
+
         return generate
 
     try:
         builder = DrjaxStereo(
             splits={name: split_factory(tasks) for name, tasks in by_split.items()},
-            metadata=metadata, data_dir=str(temp), file_format="array_record",
+            metadata=metadata,
+            data_dir=str(temp),
+            file_format="array_record",
         )
         builder.download_and_prepare(
             download_dir=str(temp / "downloads"),

@@ -53,7 +53,9 @@ def _calibration(focal, baseline, doffs=0.0, where=None) -> Calibration:
     try:
         return Calibration(float(focal), float(baseline), float(doffs))
     except (TypeError, ValueError) as err:
-        raise ConfigError(f"invalid calibration{' for ' + str(where) if where else ''}: {err}") from None
+        raise ConfigError(
+            f"invalid calibration{' for ' + str(where) if where else ''}: {err}"
+        ) from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,7 +113,9 @@ class MiddleburyV2Reader:
         try:
             scale, max_disparity = float(words[0]), float(words[1])
         except (IndexError, ValueError):
-            raise InputError("info.txt must hold two numbers: scale and max disparity", path) from None
+            raise InputError(
+                "info.txt must hold two numbers: scale and max disparity", path
+            ) from None
         if not (scale > 0 and max_disparity > 0):
             raise InputError(f"scale {scale} and max disparity {max_disparity} must be > 0", path)
         return scale, max_disparity
@@ -126,16 +130,18 @@ class MiddleburyV2Reader:
             valid &= formats.read_gray8(_require_file(scene / "nonocc.png", "nonocc.png")) > 127
         elif self.mask != "all":
             raise ConfigError(f"mask must be 'all' or 'nonocc', got {self.mask!r}")
-        return _complete(StereoExample(
-            id=example_id,
-            left=formats.read_rgb(_require_file(scene / "imL.png", "left image")),
-            right=formats.read_rgb(_require_file(scene / "imR.png", "right image")),
-            calibration=_calibration(self.focal, self.baseline, 0.0, scene),
-            disparity_gt=np.where(valid, raw.astype(np.float32) / scale, 0).astype(np.float32),
-            valid=valid.astype(np.uint8),
-            max_disparity=max_disparity,
-            source=str(scene),
-        ))
+        return _complete(
+            StereoExample(
+                id=example_id,
+                left=formats.read_rgb(_require_file(scene / "imL.png", "left image")),
+                right=formats.read_rgb(_require_file(scene / "imR.png", "right image")),
+                calibration=_calibration(self.focal, self.baseline, 0.0, scene),
+                disparity_gt=np.where(valid, raw.astype(np.float32) / scale, 0).astype(np.float32),
+                valid=valid.astype(np.uint8),
+                max_disparity=max_disparity,
+                source=str(scene),
+            )
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,8 +155,11 @@ class Middlebury2014Reader:
 
     def ids(self) -> list[str]:
         root = _require_dir(self.root, "middlebury2014")
-        scenes = sorted(str(p.parent.relative_to(root)) for p in root.rglob("calib.txt")
-                        if (p.parent / "im0.png").is_file())
+        scenes = sorted(
+            str(p.parent.relative_to(root))
+            for p in root.rglob("calib.txt")
+            if (p.parent / "im0.png").is_file()
+        )
         if not scenes:
             raise InputError("no scene folders with im0.png and calib.txt found", root)
         return scenes
@@ -164,7 +173,8 @@ class Middlebury2014Reader:
         height, width = left.shape[:2]
         if (calib.width or width, calib.height or height) != (width, height):
             raise InputError(
-                f"calib.txt says {calib.width}x{calib.height} but im0.png is {width}x{height}", calib_path
+                f"calib.txt says {calib.width}x{calib.height} but im0.png is {width}x{height}",
+                calib_path,
             )
         disparity = valid = None
         gt_path = scene / "disp0GT.pfm"
@@ -178,11 +188,18 @@ class Middlebury2014Reader:
                 valid &= formats.read_gray8(_require_file(mask_path, "mask0nocc.png")) == 255
             disparity = np.where(valid, disparity, 0).astype(np.float32)
             valid = valid.astype(np.uint8)
-        return _complete(StereoExample(
-            id=example_id.replace("\\", "/"), left=left, right=right, calibration=calib.calibration,
-            disparity_gt=disparity, valid=valid,
-            max_disparity=None if calib.ndisp is None else float(calib.ndisp), source=str(scene),
-        ))
+        return _complete(
+            StereoExample(
+                id=example_id.replace("\\", "/"),
+                left=left,
+                right=right,
+                calibration=calib.calibration,
+                disparity_gt=disparity,
+                valid=valid,
+                max_disparity=None if calib.ndisp is None else float(calib.ndisp),
+                source=str(scene),
+            )
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -207,8 +224,11 @@ class Kitti2015Reader:
 
     def _calib_path(self, frame: str) -> pathlib.Path:
         base, root = self._base(), pathlib.Path(self.root)
-        candidates = [base / "calib_cam_to_cam" / f"{frame}.txt", root / "calib_cam_to_cam" / f"{frame}.txt",
-                      base / "calib" / f"{frame}.txt"]
+        candidates = [
+            base / "calib_cam_to_cam" / f"{frame}.txt",
+            root / "calib_cam_to_cam" / f"{frame}.txt",
+            base / "calib" / f"{frame}.txt",
+        ]
         for path in candidates:
             if path.is_file():
                 return path
@@ -221,13 +241,22 @@ class Kitti2015Reader:
         gt = base / f"disp_{self.disparity}_0" / f"{example_id}.png"
         if gt.is_file():
             disparity, valid = formats.read_kitti_disparity(gt)
-        return _complete(StereoExample(
-            id=example_id,
-            left=formats.read_rgb(_require_file(base / "image_2" / f"{example_id}.png", "left image")),
-            right=formats.read_rgb(_require_file(base / "image_3" / f"{example_id}.png", "right image")),
-            calibration=formats.read_kitti_calibration(self._calib_path(frame)),
-            disparity_gt=disparity, valid=valid, max_disparity=None, source=str(base / "image_2" / example_id),
-        ))
+        return _complete(
+            StereoExample(
+                id=example_id,
+                left=formats.read_rgb(
+                    _require_file(base / "image_2" / f"{example_id}.png", "left image")
+                ),
+                right=formats.read_rgb(
+                    _require_file(base / "image_3" / f"{example_id}.png", "right image")
+                ),
+                calibration=formats.read_kitti_calibration(self._calib_path(frame)),
+                disparity_gt=disparity,
+                valid=valid,
+                max_disparity=None,
+                source=str(base / "image_2" / example_id),
+            )
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -266,14 +295,20 @@ class SceneFlowReader:
             disparity = formats.read_pfm(disp_path)
             if disparity.ndim == 3:
                 disparity = disparity[..., 0]
-            disparity = np.where(np.isfinite(disparity) & (disparity > 0), disparity, 0).astype(np.float32)
+            disparity = np.where(np.isfinite(disparity) & (disparity > 0), disparity, 0).astype(
+                np.float32
+            )
         focal = SCENEFLOW_FOCAL_15MM if "15mm_focallength" in parts else SCENEFLOW_FOCAL
-        return _complete(StereoExample(
-            id=example_id, left=formats.read_rgb(_require_file(left_path, "left image")),
-            right=formats.read_rgb(_require_file(right_path, "right image")),
-            calibration=_calibration(focal, self.baseline, 0.0, left_path),
-            disparity_gt=disparity, source=str(left_path),
-        ))
+        return _complete(
+            StereoExample(
+                id=example_id,
+                left=formats.read_rgb(_require_file(left_path, "left image")),
+                right=formats.read_rgb(_require_file(right_path, "right image")),
+                calibration=_calibration(focal, self.baseline, 0.0, left_path),
+                disparity_gt=disparity,
+                source=str(left_path),
+            )
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -311,22 +346,28 @@ class FolderReader:
             if len(lefts) != len(rights):
                 raise InputError(
                     f"{len(lefts)} left images ({self.left_glob}) but {len(rights)} right images "
-                    f"({self.right_glob})", root)
+                    f"({self.right_glob})",
+                    root,
+                )
             disps = [None] * len(lefts)
             if self.disparity_glob:
                 disps = sorted(pathlib.Path(p) for p in glob.glob(str(root / self.disparity_glob)))
                 if len(disps) != len(lefts):
                     raise InputError(f"{len(disps)} disparity files for {len(lefts)} pairs", root)
-            pairs = list(zip(lefts, rights, disps))
+            pairs = list(zip(lefts, rights, disps, strict=True))
         if not pairs:
             raise InputError(
-                f"no stereo pairs found (left glob {self.left_glob!r}, list file {self.list_file!r}); "
-                "is the folder empty?", root)
+                f"no stereo pairs found (left glob {self.left_glob!r}, list file "
+                f"{self.list_file!r}); is the folder empty?",
+                root,
+            )
         return pairs
 
     def calibration(self) -> Calibration:
         if self.calib:
-            return formats.read_calibration_file(_require_file(pathlib.Path(self.root) / self.calib, "calib file"))
+            return formats.read_calibration_file(
+                _require_file(pathlib.Path(self.root) / self.calib, "calib file")
+            )
         if self.focal is None or self.baseline is None:
             raise ConfigError("source 'folder' needs --focal and --baseline, or --calib FILE")
         return _calibration(self.focal, self.baseline, self.doffs)
@@ -340,36 +381,52 @@ class FolderReader:
 
     def load(self, example_id: str) -> StereoExample:
         root = pathlib.Path(self.root)
-        for left, right, disp_path in self._pairs():
-            if str(left.relative_to(root).with_suffix("")) == example_id:
-                break
-        else:
+        by_id = {str(p[0].relative_to(root).with_suffix("")): p for p in self._pairs()}
+        if example_id not in by_id:
             raise InputError(f"no pair with id {example_id!r}", root)
+        left, right, disp_path = by_id[example_id]
         disparity = None
         if disp_path is not None:
             from drjax.backbones.files import read_disparity_file
 
             disparity = read_disparity_file(_require_file(disp_path, "disparity file"))
-            disparity = np.where(np.isfinite(disparity) & (disparity > 0), disparity, 0).astype(np.float32)
-        return _complete(StereoExample(
-            id=example_id, left=formats.read_rgb(_require_file(left, "left image")),
-            right=formats.read_rgb(_require_file(right, "right image")),
-            calibration=self.calibration(), disparity_gt=disparity, source=str(left),
-        ))
+            disparity = np.where(np.isfinite(disparity) & (disparity > 0), disparity, 0).astype(
+                np.float32
+            )
+        return _complete(
+            StereoExample(
+                id=example_id,
+                left=formats.read_rgb(_require_file(left, "left image")),
+                right=formats.read_rgb(_require_file(right, "right image")),
+                calibration=self.calibration(),
+                disparity_gt=disparity,
+                source=str(left),
+            )
+        )
 
 
-def open_reader(source: str, *, root=None, num_examples=None, height=None, width=None, seed=0, **options):
+def open_reader(
+    source: str, *, root=None, num_examples=None, height=None, width=None, seed=0, **options
+):
     """The reader of `source` (one of SOURCES); options are the reader's own fields."""
     options = {k: v for k, v in options.items() if v is not None}
     if source == "synthetic":
         scene = {k: options.pop(k) for k in list(options) if k in _SCENE_OPTIONS}
         _refuse_unknown(source, options)
-        return SyntheticReader(num_examples=int(num_examples or 200), seed=int(seed),
-                               height=int(height or 256), width=int(width or 512),
-                               scene_options=tuple(sorted(scene.items())))
-    readers = {"sceneflow": SceneFlowReader, "kitti2015": Kitti2015Reader,
-               "middlebury2014": Middlebury2014Reader, "middlebury-v2": MiddleburyV2Reader,
-               "folder": FolderReader}
+        return SyntheticReader(
+            num_examples=int(num_examples or 200),
+            seed=int(seed),
+            height=int(height or 256),
+            width=int(width or 512),
+            scene_options=tuple(sorted(scene.items())),
+        )
+    readers = {
+        "sceneflow": SceneFlowReader,
+        "kitti2015": Kitti2015Reader,
+        "middlebury2014": Middlebury2014Reader,
+        "middlebury-v2": MiddleburyV2Reader,
+        "folder": FolderReader,
+    }
     if source not in readers:
         raise ConfigError(f"unknown source {source!r}; choose one of {', '.join(SOURCES)}")
     cls = readers[source]
@@ -379,8 +436,18 @@ def open_reader(source: str, *, root=None, num_examples=None, height=None, width
     return cls(root=str(root), **options)
 
 
-_SCENE_OPTIONS = {"focal", "baseline", "doffs", "background_depth", "object_depth", "num_objects",
-                  "object_size", "noise_std", "photometric", "background_tilt_deg"}
+_SCENE_OPTIONS = {
+    "focal",
+    "baseline",
+    "doffs",
+    "background_depth",
+    "object_depth",
+    "num_objects",
+    "object_size",
+    "noise_std",
+    "photometric",
+    "background_tilt_deg",
+}
 
 
 def _refuse_unknown(source, options):

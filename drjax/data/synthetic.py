@@ -197,7 +197,14 @@ def _rotation(rng: np.random.Generator, max_tilt: float) -> np.ndarray:
     """A random rotation: yaw in [-pi, pi], pitch and roll within +-max_tilt radians."""
     yaw = rng.uniform(-np.pi, np.pi)
     pitch, roll = rng.uniform(-max_tilt, max_tilt, 2)
-    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    cy, sy, cp, sp, cr, sr = (
+        np.cos(yaw),
+        np.sin(yaw),
+        np.cos(pitch),
+        np.sin(pitch),
+        np.cos(roll),
+        np.sin(roll),
+    )
     rot_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
     rot_x = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
     rot_z = np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]])
@@ -213,7 +220,10 @@ def _box_faces(centre, rotation, halves) -> tuple[_Rectangle, ...]:
             faces.append(
                 _Rectangle(
                     centre + sign * halves[k] * rotation[:, k],
-                    rotation[:, first], rotation[:, second], halves[first], halves[second],
+                    rotation[:, first],
+                    rotation[:, second],
+                    halves[first],
+                    halves[second],
                 )
             )
     return tuple(faces)
@@ -378,8 +388,12 @@ def _build_scene(rng: np.random.Generator, config: SyntheticConfig):
     face = _Rectangle(np.array([0.0, 0.0, bg_depth]), rotation[:, 0], rotation[:, 1], 1e7, 1e7)
     bg_kind = str(rng.choice(["noise", "blobs", "stripes", "checker"], p=[0.5, 0.3, 0.1, 0.1]))
     background = _Object(
-        "rectangle", face.centre, 1e7, make_texture(rng, bg_kind),
-        bg_depth / config.focal * rng.uniform(1.5, 3.0), (face,),
+        "rectangle",
+        face.centre,
+        1e7,
+        make_texture(rng, bg_kind),
+        bg_depth / config.focal * rng.uniform(1.5, 3.0),
+        (face,),
     )
     count = int(rng.integers(config.num_objects[0], config.num_objects[1] + 1))
     kinds = rng.choice(_TEXTURE_KINDS, size=count, p=_TEXTURE_WEIGHTS)
@@ -392,7 +406,9 @@ def _build_scene(rng: np.random.Generator, config: SyntheticConfig):
     return background, objects, light, ambient, exposure
 
 
-def render_scene(seed: int | Sequence[int], *, config: SyntheticConfig = SyntheticConfig()) -> SyntheticScene:
+def render_scene(
+    seed: int | Sequence[int], *, config: SyntheticConfig = SyntheticConfig()
+) -> SyntheticScene:
     """Renders one scene, deterministically from `seed` (an int or a sequence of ints).
 
     Returns:
@@ -402,7 +418,9 @@ def render_scene(seed: int | Sequence[int], *, config: SyntheticConfig = Synthet
     rng = np.random.default_rng(seed)
     background, objects, light, ambient, exposure = _build_scene(rng, config)
     cx, cy = (config.width - 1) / 2.0, (config.height - 1) / 2.0
-    left, depth_left = _render_view(objects, background, light, ambient, np.zeros(3), cx, cy, config)
+    left, depth_left = _render_view(
+        objects, background, light, ambient, np.zeros(3), cx, cy, config
+    )
     origin_right = np.array([config.baseline, 0.0, 0.0])
     right, depth_right = _render_view(
         objects, background, light, ambient, origin_right, cx + config.doffs, cy, config

@@ -10,8 +10,19 @@ import numpy as np
 import tensorflow_datasets as tfds
 
 FEATURE_KEYS = (
-    "left", "right", "disparity_backbone", "backbone_valid", "disparity_gt", "depth_gt", "valid",
-    "focal", "baseline", "doffs", "max_disparity", "id", "fold",
+    "left",
+    "right",
+    "disparity_backbone",
+    "backbone_valid",
+    "disparity_gt",
+    "depth_gt",
+    "valid",
+    "focal",
+    "baseline",
+    "doffs",
+    "max_disparity",
+    "id",
+    "fold",
 )
 
 
@@ -19,21 +30,23 @@ def stereo_features() -> tfds.features.FeaturesDict:
     image = dict(shape=(None, None, 3), dtype=np.uint8, encoding_format="png")
     float_map = dict(shape=(None, None), dtype=np.float32, encoding="zlib")
     mask = dict(shape=(None, None), dtype=np.uint8, encoding="zlib")
-    return tfds.features.FeaturesDict({
-        "left": tfds.features.Image(**image),
-        "right": tfds.features.Image(**image),
-        "disparity_backbone": tfds.features.Tensor(**float_map),
-        "backbone_valid": tfds.features.Tensor(**mask),
-        "disparity_gt": tfds.features.Tensor(**float_map),
-        "depth_gt": tfds.features.Tensor(**float_map),
-        "valid": tfds.features.Tensor(**mask),
-        "focal": tfds.features.Scalar(dtype=np.float32),
-        "baseline": tfds.features.Scalar(dtype=np.float32),
-        "doffs": tfds.features.Scalar(dtype=np.float32),
-        "max_disparity": tfds.features.Scalar(dtype=np.float32),
-        "id": tfds.features.Text(),
-        "fold": tfds.features.Scalar(dtype=np.int64),
-    })
+    return tfds.features.FeaturesDict(
+        {
+            "left": tfds.features.Image(**image),
+            "right": tfds.features.Image(**image),
+            "disparity_backbone": tfds.features.Tensor(**float_map),
+            "backbone_valid": tfds.features.Tensor(**mask),
+            "disparity_gt": tfds.features.Tensor(**float_map),
+            "depth_gt": tfds.features.Tensor(**float_map),
+            "valid": tfds.features.Tensor(**mask),
+            "focal": tfds.features.Scalar(dtype=np.float32),
+            "baseline": tfds.features.Scalar(dtype=np.float32),
+            "doffs": tfds.features.Scalar(dtype=np.float32),
+            "max_disparity": tfds.features.Scalar(dtype=np.float32),
+            "id": tfds.features.Text(),
+            "fold": tfds.features.Scalar(dtype=np.int64),
+        }
+    )
 
 
 class DrjaxStereo(tfds.core.GeneratorBasedBuilder):
