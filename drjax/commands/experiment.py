@@ -54,6 +54,8 @@ def configure(parser):
                                help="fine-tuning steps per Middlebury fold")
             child.add_argument("--publish", metavar="DOCS_DIR",
                                help="also copy RESULTS.md and its figures into DOCS_DIR")
+            child.add_argument("--no-paper-faithful", action="store_true",
+                               help="skip the extra run with the extensions switched off")
     parser.epilog = "Config overrides apply to every training run: --config.train.batch_size=4"
 
 
@@ -92,6 +94,7 @@ def run(args) -> int:
         path = results.run_results(setup, middlebury=args.middlebury,
                                    kfold_steps=args.kfold_steps, other_focal=args.other_focal,
                                    other_baseline=args.other_baseline, publish=args.publish,
-                                   command="drjax " + shlex.join(sys.argv[1:]))
+                                   command="drjax " + shlex.join(sys.argv[1:]),
+                                   paper_faithful=not args.no_paper_faithful)
         print(path)
     return 0

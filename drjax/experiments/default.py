@@ -74,15 +74,18 @@ class Setup:
             return _common.prepare_once(self.out / "data" / "synthetic", source="synthetic",
                                         **self.synthetic_options())
 
-    def model(self, mode: str = "multiplicative") -> str:
-        """A trained workdir: --checkpoint, or the config trained on `data()`."""
-        if self.checkpoint:
+    def model(self, mode: str = "multiplicative", *, variant: str | None = None,
+              extra: Sequence[str] = ()) -> str:
+        """A trained workdir: --checkpoint, or the config trained on `data()` in
+        OUT/runs/<variant or mode> (`extra`: overrides of this variant only)."""
+        if self.checkpoint and variant is None:
             return self.checkpoint
-        config = self.config_for([f"model.mode={mode}"])
+        config = self.config_for([f"model.mode={mode}", *extra])
         config.data.dir = self.data()
-        workdir = self.out / "runs" / mode
+        name = variant or mode
+        workdir = self.out / "runs" / name
         reused = _common.finished(workdir, config.train.steps) is not None
-        with self.timer.stage(f"train {mode}", skip=reused):
+        with self.timer.stage(f"train {name}", skip=reused):
             _common.train(config, workdir)
         return str(workdir)
 
@@ -95,6 +98,28 @@ def run_eval(setup: Setup, *, split: str = "test") -> dict[str, Any]:
             workdir, data_dir, split=split, max_depth=setup.max_depth,
             max_disparity=setup.max_disparity, progress=setup.progress)
         evaluate.write_evaluation(result, setup.out / "eval",
+                                  label=_common.backbone_label(data_dir))
+    return result.summary
+
+
+PAPER_FAITHFUL = ("model.extra_inputs=()", "model.max_input_depth=None",
+                  "model.gate_residual=False")
+
+
+def run_paper_faithful(setup: Setup) -> dict[str, Any] | None:
+    """The config with every extension beyond the paper switched off, same budget, evaluated
+    like the main model (OUT/paper_faithful); None when the config is paper-faithful already."""
+    model = setup.config_for().model
+    if not (tuple(model.extra_inputs) or model.max_input_depth is not None
+            or model.gate_residual):
+        return None
+    workdir = setup.model(variant="paper_faithful", extra=PAPER_FAITHFUL)
+    data_dir = setup.data()
+    with setup.timer.stage("evaluate paper-faithful"):
+        result = _common.evaluate_checkpoint(
+            workdir, data_dir, split="test", max_depth=setup.max_depth,
+            max_disparity=setup.max_disparity, progress=setup.progress)
+        evaluate.write_evaluation(result, setup.out / "paper_faithful",
                                   label=_common.backbone_label(data_dir))
     return result.summary
 

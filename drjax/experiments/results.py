@@ -68,12 +68,13 @@ def run_middlebury(setup: default.Setup, root: str, *, kfold_steps: int) -> dict
 
 def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_steps: int = 100,
                 other_focal: float = 1000.0, other_baseline: float = 0.25,
-                publish: str | None = None, command: str = "drjax experiment results"
-                ) -> pathlib.Path:
+                publish: str | None = None, command: str = "drjax experiment results",
+                paper_faithful: bool = True) -> pathlib.Path:
     """Runs everything and writes OUT/RESULTS.md (+ OUT/results/*.png); returns its path."""
     started = datetime.datetime.now(datetime.UTC)
     ablation = default.run_ablation(setup)
     table1 = default.run_eval(setup)
+    paper = default.run_paper_faithful(setup) if paper_faithful else None
     quadratic = default.run_quadratic(setup)
     default.run_shading(setup)
     cross = default.run_cross_calibration(setup, focal=other_focal, baseline=other_baseline)
@@ -98,7 +99,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
         "label": _common.backbone_label(setup.data()),
     }
     text = render(context, table1=table1, ablation=ablation, quadratic=quadratic, cross=cross,
-                  real=real, table1_clamp=table1_clamp)
+                  real=real, table1_clamp=table1_clamp, paper=paper)
     figures_dir = setup.out / "results"
     figures_dir.mkdir(parents=True, exist_ok=True)
     for name, relative in FIGURES.items():
@@ -146,7 +147,7 @@ def _clamp_rows(label, summary, clamp_summary, clamp) -> tuple[dict, str]:
 
 
 def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
-           table1_clamp=None) -> str:
+           table1_clamp=None, paper=None) -> str:
     """The RESULTS.md text."""
     cfg, label, t = ctx["config"], ctx["label"], ctx["timings"]
     data = ctx["data"]
@@ -168,7 +169,8 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         f"disparity ({table1['protocol']['max_disparity']} px); refined depth turned back into "
         "disparity for EPE and D1. D1 rates are in percent here, fractions in metrics.json.", "",
         "Time per stage (s):", "", "| stage | seconds |", "|---|---|",
-        *[f"| {name} | {seconds:.1f} |" for name, seconds in t.items()], "",
+        *[f"| {name} | {seconds:.1f} |" for name, seconds in t.items()],
+        f"| total | {sum(t.values()):.1f} |", "",
         "## Synthetic held-out split (Table 1 layout)", "",
         evaluate.markdown_table(_clamp_rows(label, table1, table1_clamp,
                                             cfg.model.max_input_depth)[0]),
@@ -176,8 +178,17 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         + _clamp_rows(label, table1, table1_clamp, cfg.model.max_input_depth)[1], "",
         "Paper, for orientation (SceneFlow, learnt backbones, 30 epochs on a GPU): depth error "
         "-15 % to -39 % without worse EPE or D1.", "",
-        "## Ablation: multiplicative vs additive residual (Table 4 layout)", "",
     ]
+    if paper is not None:
+        lines += [
+            "Extensions against the paper-faithful network: the same config and budget with "
+            "extra inputs, input clamp and gate switched off (`" + "`, `".join(
+                default.PAPER_FAITHFUL) + "`):", "",
+            evaluate.markdown_table({f"{label}, config as above": table1,
+                                     f"{label}, paper-faithful": paper}),
+            "Paper-faithful: " + _verdict(paper), "",
+        ]
+    lines += ["## Ablation: multiplicative vs additive residual (Table 4 layout)", ""]
     lines += _ablation_section(ablation, label)
     a_bb, a_ref = (quadratic["coefficients"][k]["a"] for k in ("backbone", "refined"))
     lines += [
