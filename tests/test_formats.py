@@ -2,6 +2,9 @@
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from drjax.data import formats
 from drjax.errors import InputError
@@ -272,3 +275,41 @@ def test_corrupt_png_body(tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(InputError, match=r"garbled\.png: cannot decode the image"):
         formats.read_rgb(path)
+
+
+# --- property-based: any bytes give an array or a clear InputError, never another exception -----
+
+
+@given(
+    array=hnp.arrays(
+        np.float32,
+        st.tuples(st.integers(1, 6), st.integers(1, 6)),
+        elements=st.floats(-1e6, 1e6, width=32, allow_nan=False),
+    ),
+    little_endian=st.booleans(),
+)
+def test_pfm_round_trip_property(tmp_path_factory, array, little_endian):
+    path = tmp_path_factory.mktemp("pfm") / "p.pfm"
+    formats.write_pfm(path, array, little_endian=little_endian)
+    np.testing.assert_array_equal(formats.read_pfm(path), array)
+
+
+@given(
+    prefix=st.sampled_from([b"Pf\n", b"PF\n", b"Pf 3 2 -1\n", b"\x89PNG\r\n\x1a\n", b""]),
+    body=st.binary(max_size=200),
+)
+def test_random_bytes_give_an_array_or_an_input_error(tmp_path_factory, prefix, body):
+    folder = tmp_path_factory.mktemp("junk")
+    for name, read in (
+        ("j.pfm", formats.read_pfm),
+        ("j.png", formats.read_rgb),
+        ("k.png", formats.read_png16),
+    ):
+        path = folder / name
+        path.write_bytes(prefix + body)
+        try:
+            result = read(path)
+        except InputError as err:
+            assert str(path) in str(err)
+        else:
+            assert isinstance(result, np.ndarray) and result.size > 0
