@@ -147,6 +147,8 @@ def run_shading(setup: Setup, *, count: int = 3, epsilon: float = 0.05) -> pathl
     from drjax import checkpoints
     from drjax.data import pipeline
 
+    if count < 1:
+        raise ValueError(f"the shading figure needs at least one image, got count={count}")
     workdir, data_dir = setup.model(), setup.data()
     rows = analysis.ShadingRows(count, epsilon=epsilon)
     with setup.timer.stage("shading"):
