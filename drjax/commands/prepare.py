@@ -52,7 +52,10 @@ def configure(parser):
     parser.add_argument(
         "--mask", choices=("all", "nonocc"), help="Middlebury: which pixels are valid"
     )
-    parser.add_argument("--num-disparities", type=int, default=128, help="SGBM search range, px")
+    sgbm = parser.add_argument_group("--backbone sgbm")
+    sgbm.add_argument("--num-disparities", type=int, default=128, help="search range, px")
+    sgbm.add_argument("--block-size", type=int, default=5, help="matching window (odd)")
+    sgbm.add_argument("--sgbm-mode", choices=("sgbm", "hh", "sgbm_3way"), default="sgbm_3way")
     parser.add_argument(
         "--max-disparity",
         type=float,
@@ -65,7 +68,11 @@ def run(args) -> int:
     from drjax.data.prepare import prepare_dataset
 
     if args.backbone == "sgbm":
-        backbone_options = {"num_disparities": args.num_disparities}
+        backbone_options = {
+            "num_disparities": args.num_disparities,
+            "block_size": args.block_size,
+            "mode": args.sgbm_mode,
+        }
     else:
         backbone_options = {"max_disparity": args.max_disparity}
     options = dict(focal=args.focal, baseline=args.baseline, doffs=args.doffs, mask=args.mask)
