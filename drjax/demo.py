@@ -20,7 +20,6 @@ set and a finished run.
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 import sys
 import time
@@ -110,12 +109,17 @@ def train_within(config, workdir, data_dir, *, seconds: float, plan: Plan, say) 
     from drjax.experiments import _common
     from drjax.train import train_and_evaluate
 
-    final = pathlib.Path(workdir) / "final_metrics.json"
-    if final.is_file():
-        say(f"reusing the finished training run in {workdir}")
-        return json.loads(final.read_text())
+    from drjax import checkpoints
+
     config.data.dir = str(data_dir)
     config.eval.max_examples = 0  # the demo evaluates the held-out split itself
+    if (pathlib.Path(workdir) / checkpoints.CONFIG_NAME).is_file():
+        planned = int(checkpoints.read_config(workdir).train.steps)
+        if planned > plan.probe_steps:  # an earlier demo got past its probe: finish that plan
+            done = _common.finished(workdir, planned)
+            say(f"{'reusing' if done else 'resuming'} the training run in {workdir}")
+            config.train.steps = planned
+            return done or _common.train(config, workdir)
     start = time.perf_counter()
     probe = config.copy_and_resolve_references()
     probe.train.steps = plan.probe_steps

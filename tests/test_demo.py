@@ -46,6 +46,14 @@ def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
     assert f"Everything is under {out}" in printed
     assert str(out / "runs" / "multiplicative") in printed
 
+    # A second run on the same folder reuses the data set and the finished training run.
+    steps = sorted(p.name for p in (out / "runs" / "multiplicative" / "checkpoints").iterdir())
+    assert cli.main(["demo", "--out", str(out), "--smoke", "--minutes", "0.3"]) == 0
+    captured = capsys.readouterr()
+    assert "reusing the training run" in captured.err
+    assert sorted(p.name for p in (out / "runs" / "multiplicative" / "checkpoints").iterdir()) == steps
+    assert row in captured.out  # same model, same data: the same table
+
 
 def test_plan_trades_minutes_for_data_and_keeps_a_reserve():
     config = _common.load_config("synthetic")

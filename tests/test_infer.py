@@ -210,6 +210,22 @@ def test_calibration_files_unicode_paths_and_bad_calibration(tmp_path, checkpoin
                  "--out", out, "--format", "npy")
     assert rc == 0
     np.testing.assert_allclose(np.load(out / "x_left.npy").mean(), 100 * 0.5 / 4, rtol=0.5)
+    middlebury = inputs / "mb" / "calib.txt"
+    middlebury.parent.mkdir()
+    middlebury.write_text("cam0=[100 0 30; 0 100 18; 0 0 1]\ncam1=[100 0 32; 0 100 18; 0 0 1]\n"
+                          "doffs=2\nbaseline=500\nwidth=72\nheight=40\nndisp=16\n")
+    rc = run_cli("--checkpoint", checkpoint, "--left", inputs / "*_left.png", "--right",
+                 inputs / "*_right.png", "--disparity", inputs / "*_disp.pfm", "--calib",
+                 middlebury, "--out", out, "--format", "npy", "--save-backbone")
+    assert rc == 0  # baseline in mm, depth = b f / (d + doffs) = 0.5 * 100 / (4 + 2)
+    np.testing.assert_allclose(np.load(out / "x_left.backbone.npy"), 0.5 * 100 / 6, rtol=1e-5)
+    middlebury.write_text(middlebury.read_text().replace("width=72", "width=144"))
+    rc = run_cli("--checkpoint", checkpoint, "--left", inputs / "*_left.png", "--right",
+                 inputs / "*_right.png", "--calib", middlebury.parent / "*.txt", "--out", out)
+    assert rc == 1 and "calibration is for 144x40 images, the pair is 72x40" in capsys.readouterr().err
+    rc = run_cli("--checkpoint", checkpoint, "--left", inputs / "*_left.png", "--right",
+                 inputs / "*_right.png", "--calib", inputs / "nowhere.txt", "--out", out)
+    assert rc == 2 and "nowhere.txt: file not found" in capsys.readouterr().err
     bad = inputs / "calib.txt"
     bad.write_text("cam0=[100 0 36; 0 100 20; 0 0 1]\ncam1=[100 0 36; 0 100 20; 0 0 1]\n"
                    "doffs=0\nwidth=72\n")  # no baseline
