@@ -97,6 +97,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
         "config_name": str(_common.config_path(setup.config)),
         "data": setup.synthetic_options() if not setup.data_dir else {"data_dir": setup.data_dir},
         "label": _common.backbone_label(setup.data()),
+        "splits": _splits(setup.data()),
     }
     text = render(context, table1=table1, ablation=ablation, quadratic=quadratic, cross=cross,
                   real=real, table1_clamp=table1_clamp, paper=paper)
@@ -112,6 +113,19 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
             shutil.copyfile(figures_dir / f"{name}.png", docs / "results" / f"{name}.png")
         evaluate.write_text_atomic(docs / "RESULTS.md", text)
     return path
+
+
+def _splits(data_dir) -> dict[str, int]:
+    from drjax.data import pipeline
+
+    return dict(sorted(pipeline.dataset_info(str(data_dir))["splits"].items()))
+
+
+def _describe_data(data: Mapping[str, Any]) -> str:
+    if "data_dir" in data:
+        return f"the prepared data set {data['data_dir']}"
+    return (f"the synthetic world, {data['num_examples']} pairs of {data['height']}×"
+            f"{data['width']} px (seed {data['seed']}; default camera f 720 px, b 0.54 m)")
 
 
 def _percent(value: float) -> str:
@@ -158,8 +172,8 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         f"Hardware: {ctx['hardware']}. Run started {ctx['started']:%Y-%m-%d %H:%M} UTC. "
         "The machine was shared with other jobs, so times are upper bounds.", "",
         "## Setup", "",
-        f"- Data: the synthetic world ({data}), backbone {label}; train/test split and folds "
-        "as written by `drjax prepare`.",
+        f"- Data: {_describe_data(data)}, backbone {label}; split as `drjax prepare` wrote it: "
+        + ", ".join(f"{n} {name}" for name, n in ctx["splits"].items()) + " pairs.",
         f"- Model and training: `{ctx['config_name']}` with features {tuple(cfg.model.features)}, "
         f"extra inputs {tuple(cfg.model.extra_inputs) or 'none (the paper)'}, input-depth clamp "
         f"{cfg.model.max_input_depth} m, {cfg.train.steps} steps of batch {cfg.train.batch_size} "
