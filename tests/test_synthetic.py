@@ -107,3 +107,17 @@ def test_bad_config_is_refused():
         synthetic.SyntheticConfig(focal=-1.0)
     with pytest.raises(ValueError, match="object_depth"):
         synthetic.SyntheticConfig(object_depth=(0.1, 5.0))
+
+
+def test_sky_is_invalid_and_identical_in_both_views():
+    config = synthetic.SyntheticConfig(height=64, width=128, sky=True, noise_std=0, photometric=0)
+    ex = synthetic.synthetic_example(5, config=config)
+    sky = ex.valid == 0
+    assert 0.05 < sky.mean() < 0.45 and sky[0].mean() > sky[-1].mean()
+    assert (ex.depth_gt[sky] == 0).all() and (ex.disparity_gt[sky] == 0).all()
+    assert np.isfinite(ex.depth_gt).all() and ex.depth_gt[~sky].min() > 0
+    scene = synthetic.render_scene(5, config=config)
+    both = ~np.isfinite(scene.depth_left) & ~np.isfinite(scene.depth_right)
+    np.testing.assert_array_equal(scene.left[both], scene.right[both])  # disparity 0 at infinity
+    # The default world has no sky: every pixel has ground truth.
+    assert synthetic.synthetic_example(5, config=SMALL).valid.all()

@@ -21,6 +21,12 @@ def configure(parser):
     parser.add_argument("--height", type=int, help="synthetic image height (default 256)")
     parser.add_argument("--width", type=int, help="synthetic image width (default 512)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic world")
+    parser.add_argument(
+        "--sky",
+        action="store_true",
+        default=None,
+        help="synthetic: a sky at infinity above a random horizon (no ground truth)",
+    )
     parser.add_argument("--num-folds", type=int, default=5)
     parser.add_argument("--test-fraction", type=float, default=0.2)
     parser.add_argument("--workers", type=int, help="processes (default: all cores)")
@@ -75,7 +81,9 @@ def run(args) -> int:
         }
     else:
         backbone_options = {"max_disparity": args.max_disparity}
-    options = dict(focal=args.focal, baseline=args.baseline, doffs=args.doffs, mask=args.mask)
+    options = dict(
+        focal=args.focal, baseline=args.baseline, doffs=args.doffs, mask=args.mask, sky=args.sky
+    )
     if args.source == "folder":
         options.update(
             calib=args.calib,

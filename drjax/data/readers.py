@@ -446,6 +446,7 @@ _SCENE_OPTIONS = {
     "object_size",
     "noise_std",
     "photometric",
+    "sky",
     "background_tilt_deg",
 }
 

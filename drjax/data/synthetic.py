@@ -52,6 +52,9 @@ class SyntheticConfig:
       noise_std: sensor noise, grey levels (of 255), independent per camera.
       photometric: largest relative gain difference of the right camera (bias up to half of it,
         in units of full scale); 0 gives photometrically identical cameras.
+      sky: cut the background plane at a random horizon (15-40 % of the height from the top);
+        above it rays hit nothing: a smooth sky at infinity, with ground truth undefined there
+        (valid 0, depth and disparity 0).
     """
 
     height: int = 256
@@ -66,6 +69,7 @@ class SyntheticConfig:
     object_size: tuple[float, float] = (0.06, 0.35)
     noise_std: float = 1.5
     photometric: float = 0.03
+    sky: bool = False
 
     def __post_init__(self):
         if self.height < 8 or self.width < 8:
@@ -337,6 +341,12 @@ def _render_view(objects, background: _Object, light, ambient, origin, cx, cy, c
     image = _sample_texture(background.texture, s1, s2, background.texel)
     image = _shade(image, _facing(face.normal, face.centre), light, ambient)
     zbuf = depth.astype(np.float32)
+    sky = ~np.isfinite(zbuf)
+    if sky.any():
+        # At infinity both views see the same thing at the same pixel: a smooth gradient.
+        rows = np.linspace(0.0, 1.0, height, dtype=np.float32)[:, None, None]
+        gradient = (1.0 - rows) * np.float32([0.45, 0.6, 0.9]) + rows * np.float32([0.8, 0.85, 0.9])
+        image = np.where(sky[..., None], np.broadcast_to(gradient, image.shape), image)
     for obj in objects:
         box = _pixel_box(obj, origin[0], cx, cy, config)
         if box is None:
@@ -385,7 +395,14 @@ def _build_scene(rng: np.random.Generator, config: SyntheticConfig):
     yaw_angle = np.arctan2(rotation[0, 2], rotation[2, 2])
     c, s = np.cos(-yaw_angle), np.sin(-yaw_angle)
     rotation = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]) @ rotation
-    face = _Rectangle(np.array([0.0, 0.0, bg_depth]), rotation[:, 0], rotation[:, 1], 1e7, 1e7)
+    centre, half2 = np.array([0.0, 0.0, bg_depth]), 1e7
+    if config.sky:
+        # The plane's top edge projects near image row `horizon` (y points down).
+        horizon = rng.uniform(0.15, 0.4) * config.height
+        top = bg_depth * (horizon - (config.height - 1) / 2.0) / config.focal
+        half2 = 1e6
+        centre = centre + rotation[:, 1] * (top + half2)
+    face = _Rectangle(centre, rotation[:, 0], rotation[:, 1], 1e7, half2)
     bg_kind = str(rng.choice(["noise", "blobs", "stripes", "checker"], p=[0.5, 0.3, 0.1, 0.1]))
     background = _Object(
         "rectangle",
@@ -450,12 +467,13 @@ def _to_uint8(image: np.ndarray) -> np.ndarray:
 def synthetic_example(
     seed: int | Sequence[int], *, config: SyntheticConfig = SyntheticConfig(), id: str | None = None
 ) -> StereoExample:
-    """One synthetic StereoExample: disparity_gt = f b / depth - doffs (px), valid everywhere."""
+    """One synthetic StereoExample: disparity_gt = f b / depth - doffs (px); valid everywhere
+    except the sky (when `config.sky`), where depth and disparity are 0."""
     scene = render_scene(seed, config=config)
     calib = scene.calibration
     depth = scene.depth_left
     disparity = (calib.focal_baseline / depth.astype(np.float64) - calib.doffs).astype(np.float32)
-    valid = (disparity > 0).astype(np.uint8)
+    valid = (np.isfinite(depth) & (disparity > 0)).astype(np.uint8)
     name = id if id is not None else "synthetic-" + "-".join(map(str, np.atleast_1d(seed)))
     return StereoExample(
         id=name,
