@@ -321,3 +321,27 @@ def test_sigkill_mid_run_then_rerun_completes(tmp_path, checkpoint):
                            for x in [".npy", ".png", ".pfm", ".ply", "_preview.png"])
     for path in out.iterdir():
         _check_complete(path)
+
+
+def test_disparity_files_in_every_format(tmp_path):
+    disparity = np.array([[0.0, 1.5], [20.25, 64.0]], np.float32)
+    np.save(tmp_path / "d.npy", disparity)
+    formats.write_kitti_disparity(tmp_path / "d.png", disparity)
+    formats.write_pfm(tmp_path / "d.pfm", disparity)
+    for suffix in ("npy", "png", "pfm"):
+        np.testing.assert_array_equal(infer.read_disparity(tmp_path / f"d.{suffix}"), disparity)
+    (tmp_path / "d.tiff").write_bytes(b"II*")
+    with pytest.raises(ValueError, match="d.tiff: unknown disparity format"):
+        infer.read_disparity(tmp_path / "d.tiff")
+    np.save(tmp_path / "zero.npy", np.zeros((2, 2), np.float32))
+    with pytest.raises(ValueError, match="zero.npy: disparity has no positive finite value"):
+        infer.read_disparity(tmp_path / "zero.npy")
+
+
+def test_character_classes_and_empty_globs(tmp_path):
+    for name in ("a1", "a2", "b1"):
+        write_pair(tmp_path, name, height=8, width=8)
+    pairs, _ = infer.match_pairs(str(tmp_path / "a[12]_left.png"), str(tmp_path / "a[!3]_right.png"))
+    assert [p.stem for p in pairs] == ["a1_left", "a2_left"]
+    with pytest.raises(ValueError, match="no left image files match"):
+        infer.match_pairs(str(tmp_path / "nothing*/x.png"), str(tmp_path / "*_right.png"))
