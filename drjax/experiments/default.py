@@ -182,12 +182,13 @@ def run_ablation(setup: Setup) -> dict[str, Any]:
                       progress=setup.progress)
 
 
-def run_cross_calibration(setup: Setup, *, focal: float = 1000.0, baseline: float = 0.25
-                          ) -> dict[str, Any]:
-    """OUT/crosscal: the model trained on the default camera, tested on (focal, baseline)."""
+def run_cross_calibration(setup: Setup, *, focal: float = 1000.0, baseline: float = 0.25,
+                          workdir: str | None = None, name: str = "crosscal") -> dict[str, Any]:
+    """OUT/<name>: the model trained on the default camera (default: the main model), tested on
+    a camera with (focal px, baseline m)."""
     from drjax.experiments.crosscal import run_cross_calibration as cross
 
-    workdir, data_dir = setup.model(), setup.data()
+    workdir, data_dir = workdir or setup.model(), setup.data()
     trained = _common.dataset_camera(data_dir)
     options = setup.synthetic_options(focal=float(focal), baseline=float(baseline))
     # Only evaluated on: as many scenes as the trained camera's test split, other seeds.
@@ -198,8 +199,8 @@ def run_cross_calibration(setup: Setup, *, focal: float = 1000.0, baseline: floa
         other_dir = _common.prepare_once(
             setup.out / "data" / f"synthetic_f{focal:g}_b{baseline:g}", source="synthetic",
             **options)
-    with setup.timer.stage("cross-calibration evaluate"):
-        return cross(workdir=workdir, out_dir=setup.out / "crosscal", max_depth=setup.max_depth,
+    with setup.timer.stage(f"{name} evaluate"):
+        return cross(workdir=workdir, out_dir=setup.out / name, max_depth=setup.max_depth,
                      progress=setup.progress, cameras={
                          "trained camera": {"data_dir": data_dir, "split": "test", **trained},
                          "other camera": {"data_dir": other_dir, "split": "all", "focal": focal,

@@ -78,7 +78,14 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
     quadratic = default.run_quadratic(setup)
     default.run_shading(setup)
     cross = default.run_cross_calibration(setup, focal=other_focal, baseline=other_baseline)
+    cross_paper = None if paper is None else default.run_cross_calibration(
+        setup, focal=other_focal, baseline=other_baseline,
+        workdir=str(setup.out / "runs" / "paper_faithful"), name="crosscal_paper_faithful")
     real = run_middlebury(setup, middlebury, kfold_steps=kfold_steps) if middlebury else None
+    if real is not None and paper is not None:
+        real["zero_shot_paper"] = _common.evaluate_checkpoint(
+            setup.out / "runs" / "paper_faithful", real["data_dir"], split="all",
+            max_depth=setup.max_depth, progress=setup.progress).summary
     config = setup.config_for()
     clamp = config.model.max_input_depth
     if clamp is not None:  # how much of the gain the clamp alone gives, with no network
@@ -100,7 +107,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
         "splits": _splits(setup.data()),
     }
     text = render(context, table1=table1, ablation=ablation, quadratic=quadratic, cross=cross,
-                  real=real, table1_clamp=table1_clamp, paper=paper)
+                  real=real, table1_clamp=table1_clamp, paper=paper, cross_paper=cross_paper)
     figures_dir = setup.out / "results"
     figures_dir.mkdir(parents=True, exist_ok=True)
     for name, relative in FIGURES.items():
@@ -129,7 +136,8 @@ def _describe_data(data: Mapping[str, Any]) -> str:
 
 
 def _percent(value: float) -> str:
-    return f"{100.0 * value:+.1f} %"
+    text = f"{100.0 * value:+.1f}"
+    return ("0.0" if text in ("+0.0", "-0.0") else text) + " %"
 
 
 def _verdict(summary: Mapping[str, Any]) -> str:
@@ -155,13 +163,13 @@ def _clamp_rows(label, summary, clamp_summary, clamp) -> tuple[dict, str]:
     if clamp_summary is None:
         return rows, ""
     rows[f"{label}, depth clamped at {clamp:g} m, no network"] = clamp_summary
-    verdict = _verdict(clamp_summary).replace("Refinement", "The clamp alone")
+    verdict = _verdict(clamp_summary).replace("Refinement", "the clamp alone")
     return rows, (f" The second row is the model's input clamp alone (Z_a capped at {clamp:g} m, "
                   f"no network) in the DR columns: {verdict}")
 
 
 def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
-           table1_clamp=None, paper=None) -> str:
+           table1_clamp=None, paper=None, cross_paper=None) -> str:
     """The RESULTS.md text."""
     cfg, label, t = ctx["config"], ctx["label"], ctx["timings"]
     data = ctx["data"]
@@ -226,6 +234,9 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         "with another focal length and baseline (no retraining):", "",
         *cross_lines(cross), "",
     ]
+    if cross_paper is not None:
+        lines += ["The paper-faithful model (no metric clamp, so exactly calibration-equivariant "
+                  "inputs) on the same two cameras:", "", *cross_lines(cross_paper), ""]
     lines += _middlebury_section(real, cfg.model.max_input_depth)
     lines += [
         "## Limits", "",
@@ -293,8 +304,13 @@ def _middlebury_section(real, clamp) -> list[str]:
         "disparity into depth, so depth errors are in nominal metres. Ground truth: all pixels "
         "with a known disparity (occluded ones included). Nothing was tuned on these scenes.", "",
         f"Synthetic model applied as is (no fine-tuning, {zero['num_images']} scenes):", "",
-        evaluate.markdown_table(_clamp_rows(label, zero, real.get("clamp"), clamp)[0]),
-        _verdict(zero) + _clamp_rows(label, zero, real.get("clamp"), clamp)[1], "",
+        evaluate.markdown_table({
+            **_clamp_rows(label, zero, real.get("clamp"), clamp)[0],
+            **({f"{label}, paper-faithful model": real["zero_shot_paper"]}
+               if "zero_shot_paper" in real else {})}),
+        _verdict(zero) + _clamp_rows(label, zero, real.get("clamp"), clamp)[1]
+        + (" Paper-faithful model: " + _verdict(real["zero_shot_paper"])
+           if "zero_shot_paper" in real else ""), "",
         f"4-fold cross-validation over scenes, each fold fine-tuned from the synthetic model for "
         f"{report['fine_tuning']['steps']} steps on the other three scenes (Table 2 layout, mean "
         "± sample std over folds):", "",
