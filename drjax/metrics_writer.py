@@ -13,6 +13,23 @@ JSONL_NAME = "metrics.jsonl"
 TENSORBOARD_DIR = "tensorboard"
 
 
+def _import_summary_writer():
+    """tensorboardX.SummaryWriter without tensorboardX importing torch (seconds of start-up
+    for nothing: drjax logs scalars from numpy). It only probes torch with try/except."""
+    import sys
+
+    if "torch" in sys.modules or "tensorboardX" in sys.modules:
+        from tensorboardX import SummaryWriter
+
+        return SummaryWriter
+    sys.modules["torch"] = None  # makes `import torch` raise ImportError
+    try:
+        from tensorboardX import SummaryWriter
+    finally:
+        del sys.modules["torch"]
+    return SummaryWriter
+
+
 class MetricsWriter:
     """Appends {"step": n, name: value, ...} lines to workdir/metrics.jsonl and scalars to
     workdir/tensorboard/. Use as a context manager or call close()."""
@@ -25,8 +42,7 @@ class MetricsWriter:
             return
         workdir = pathlib.Path(workdir)
         workdir.mkdir(parents=True, exist_ok=True)
-        from tensorboardX import SummaryWriter
-
+        SummaryWriter = _import_summary_writer()
         self._jsonl = open(workdir / JSONL_NAME, "a", encoding="utf-8")  # noqa: SIM115
         self._tensorboard = SummaryWriter(str(workdir / TENSORBOARD_DIR))
 

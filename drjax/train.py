@@ -22,7 +22,7 @@ import numpy as np
 import optax
 from ml_collections import ConfigDict
 
-from drjax import checkpoints, configuration, distributed, train_metrics
+from drjax import checkpoints, distributed, train_metrics
 from drjax.errors import DrjaxError, InputError
 from drjax.metrics_writer import JSONL_NAME, MetricsWriter
 from drjax.models import build_model
@@ -30,6 +30,9 @@ from drjax.optim import learning_rate_schedule, make_optimizer
 
 FINAL_METRICS_NAME = "final_metrics.json"
 PRNG_IMPL = "rbg"
+# The config.train keys the compiled step depends on (logging or checkpoint keys do not).
+OPTIMIZER_KEYS = ("steps", "warmup_steps", "learning_rate", "end_learning_rate_factor",
+                  "weight_decay", "grad_clip_norm")
 
 
 class TrainState(flax.struct.PyTreeNode):
@@ -100,10 +103,10 @@ def make_train_step(model, optimizer, *, max_depth: float, mesh, state_sharding)
 
 
 @functools.lru_cache(maxsize=8)
-def _cached_train_step(model, train_config_json: str, max_depth: float, mesh):
+def _cached_train_step(model, optimizer_settings: str, max_depth: float, mesh):
     """One jitted step per (model, optimiser settings, mesh): k-fold runs and repeated runs in
     one process reuse the compiled program instead of compiling it again."""
-    optimizer = make_optimizer(configuration.from_json(train_config_json))
+    optimizer = make_optimizer(ConfigDict(json.loads(optimizer_settings)))
     step = make_train_step(model, optimizer, max_depth=max_depth, mesh=mesh,
                            state_sharding=distributed.replicated_sharding(mesh))
     return step, optimizer
@@ -213,8 +216,9 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
         if is_chief:
             checkpoints.write_config(workdir, config)
         state_sharding = distributed.replicated_sharding(mesh)
+        optimizer_settings = json.dumps({k: config.train[k] for k in OPTIMIZER_KEYS})
         step_fn, step_fn_optimizer = _cached_train_step(
-            model, configuration.to_json(config.train), float(config.train.max_depth), mesh)
+            model, optimizer_settings, float(config.train.max_depth), mesh)
         if latest is not None:
             abstract = abstract_train_state(config, sharding=state_sharding)
             state, data_state = checkpointer.restore(latest, abstract)

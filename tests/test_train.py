@@ -10,12 +10,13 @@ import time
 import jax
 import numpy as np
 import pytest
+from tensorboardX.proto import event_pb2
 
-from _train_fakes import FakeTrainIterator, fake_examples
-from drjax import checkpoints, cli
+from _train_fakes import FakeTrainIterator, fake_examples, make_batch
+from drjax import checkpoints, cli, train_metrics
 from drjax.configuration import load_config
 from drjax.errors import CheckpointError, ConfigError, DrjaxError, InputError
-from drjax.metrics_writer import read_jsonl
+from drjax.metrics_writer import MetricsWriter, read_jsonl
 from drjax.train import train_and_evaluate
 
 CONFIG = "configs/smoke.py"
@@ -104,11 +105,17 @@ def test_interrupted_run_resumes_to_identical_parameters(trained, tmp_path):
 
 
 def test_fine_tuning_starts_from_the_other_workdirs_parameters(trained, tmp_path):
-    # One step with warm-up 1: the learning rate of step 1 is 0, so params stay the restored ones.
-    config = smoke_config(f"--config.train.init_from={trained[0]}", "--config.train.steps=1",
-                          "--config.train.warmup_steps=1", "--config.train.checkpoint_every=1")
+    config = smoke_config(f"--config.train.init_from={trained[0]}", "--config.train.log_every=1")
     run(config, tmp_path / "tuned")
-    assert_identical(final_params(trained[0]), final_params(tmp_path / "tuned"))
+    first_loss = read_jsonl(tmp_path / "tuned")[0]["train/loss"]  # before step 1's update
+    model, params, _ = checkpoints.load_for_inference(trained[0])
+    batch = make_batch(config.seed, 0, batch_size=4, height=32, width=64)
+    outputs = jax.jit(model.apply)({"params": params}, **train_metrics.model_inputs(batch))
+    expected = train_metrics.score(outputs, batch, mode="multiplicative", max_depth=100.0)["loss"]
+    identity = train_metrics.score(dict(outputs, residual=0 * outputs["residual"]), batch,
+                                   mode="multiplicative", max_depth=100.0)["loss"]
+    assert first_loss == pytest.approx(float(expected), rel=1e-5)
+    assert abs(float(expected) - float(identity)) > 1e-5  # a fresh model would score this
     other = smoke_config(f"--config.train.init_from={trained[0]}", "--config.model.features=(8,8)")
     with pytest.raises(CheckpointError, match=r"model.features: saved \[8, 16\] vs \[8, 8\]"):
         run(other, tmp_path / "other")
@@ -149,6 +156,24 @@ def test_errors_before_training(tmp_path):
     assert checkpoints.Checkpointer(tmp_path).latest_step() is None
 
 
+def test_metrics_writer_writes_jsonl_and_tensorboard_scalars(tmp_path):
+    with MetricsWriter(tmp_path) as writer:
+        writer.write(3, {"train/loss": 0.25, "train/epe": float("nan")})
+    assert read_jsonl(tmp_path) == [{"step": 3, "train/loss": 0.25, "train/epe": "nan"}]
+    (events,) = (tmp_path / "tensorboard").iterdir()
+    scalars = {}
+    data = events.read_bytes()
+    while data:  # TFRecord framing: u64 length, u32 crc, payload, u32 crc
+        length = int.from_bytes(data[:8], "little")
+        event = event_pb2.Event.FromString(data[12:12 + length])
+        for value in event.summary.value:
+            scalars[(value.tag, event.step)] = value.simple_value
+        data = data[16 + length:]
+    assert scalars[("train/loss", 3)] == pytest.approx(0.25)
+    assert MetricsWriter(tmp_path / "quiet", enabled=False).write(1, {"a": 1.0}) is None
+    assert not (tmp_path / "quiet").exists()  # processes other than 0 write nothing
+
+
 def test_cli_rejects_unknown_config_key(tmp_path, capsys):
     code = cli.main(["train", "--config", CONFIG, "--workdir", str(tmp_path),
                      "--config.train.stepz=3"])
@@ -159,20 +184,28 @@ def test_cli_rejects_unknown_config_key(tmp_path, capsys):
 
 
 STEPS = ("--config.train.steps=40", "--config.train.checkpoint_every=4",
-         "--config.train.log_every=4")
+         "--config.train.log_every=4", "--config.eval.max_examples=0")
 
 
 def test_sigkill_during_drjax_train_then_rerun_ends_identical(tmp_path):
     """`drjax train` killed with SIGKILL after its first checkpoint, then the same command again,
-    ends with the parameters of an uninterrupted run (which here runs in this process)."""
-    uninterrupted = tmp_path / "uninterrupted"
-    result = train_and_evaluate(smoke_config(*STEPS), uninterrupted)  # prepares its own data
-    assert result["step"] == 40
-    data = f"--config.data.dir={uninterrupted / 'data'}"
-    command = [sys.executable, "-m", "drjax", "train", "--config", CONFIG,
-               "--workdir", str(tmp_path / "killed"), *STEPS, data]
+    ends with the parameters of an uninterrupted run."""
+    # Later runs load the first run's compiled step instead of compiling it again.
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+
+    def command(workdir, *extra):
+        return [sys.executable, "-m", "drjax", "train", "--config", CONFIG,
+                "--workdir", str(tmp_path / workdir), *STEPS, *extra]
+
+    # From nothing: the smoke config prepares its own synthetic data set.
+    uninterrupted = subprocess.run(command("uninterrupted"), capture_output=True, text=True,
+                                   timeout=300, env=env)
+    assert uninterrupted.returncode == 0, uninterrupted.stderr
+    assert "step=40" in uninterrupted.stdout
+    killed = command("killed", f"--config.data.dir={tmp_path / 'uninterrupted' / 'data'}")
     first_checkpoint = tmp_path / "killed" / "checkpoints" / "4"
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    process = subprocess.Popen(killed, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
     deadline = time.monotonic() + 120
     while not first_checkpoint.is_dir() and process.poll() is None:
         assert time.monotonic() < deadline, "no checkpoint appeared"
@@ -183,7 +216,7 @@ def test_sigkill_during_drjax_train_then_rerun_ends_identical(tmp_path):
     killed_at = checkpoints.Checkpointer(tmp_path / "killed").latest_step()
     assert killed_at is not None and 4 <= killed_at < 40
 
-    rerun = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    rerun = subprocess.run(killed, capture_output=True, text=True, timeout=300, env=env)
     assert rerun.returncode == 0, rerun.stderr
     assert "step=40" in rerun.stdout
-    assert_identical(final_params(uninterrupted), final_params(tmp_path / "killed"))
+    assert_identical(final_params(tmp_path / "uninterrupted"), final_params(tmp_path / "killed"))
