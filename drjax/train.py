@@ -102,6 +102,14 @@ def make_train_step(model, optimizer, *, max_depth: float, mesh, state_sharding)
     )
 
 
+def compiled_train_step(config, mesh):
+    """(jitted train step, its optimiser) for `config` on `mesh`, shared by every run in this
+    process with the same model and optimiser settings."""
+    optimizer_settings = json.dumps({k: config.train[k] for k in OPTIMIZER_KEYS})
+    return _cached_train_step(build_model(config.model), optimizer_settings,
+                              float(config.train.max_depth), mesh)
+
+
 @functools.lru_cache(maxsize=8)
 def _cached_train_step(model, optimizer_settings: str, max_depth: float, mesh):
     """One jitted step per (model, optimiser settings, mesh): k-fold runs and repeated runs in
@@ -216,9 +224,7 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
         if is_chief:
             checkpoints.write_config(workdir, config)
         state_sharding = distributed.replicated_sharding(mesh)
-        optimizer_settings = json.dumps({k: config.train[k] for k in OPTIMIZER_KEYS})
-        step_fn, step_fn_optimizer = _cached_train_step(
-            model, optimizer_settings, float(config.train.max_depth), mesh)
+        step_fn, step_fn_optimizer = compiled_train_step(config, mesh)
         if latest is not None:
             abstract = abstract_train_state(config, sharding=state_sharding)
             state, data_state = checkpointer.restore(latest, abstract)
@@ -326,7 +332,8 @@ def _run_steps(state, step_fn, iterator, checkpointer, config, *, workdir, data_
 
 
 __all__ = [
-    "FINAL_METRICS_NAME", "TrainState", "abstract_train_state", "create_sharded_state",
+    "FINAL_METRICS_NAME", "TrainState", "abstract_train_state", "compiled_train_step",
+    "create_sharded_state",
     "example_batch", "init_train_state", "learning_rate_schedule", "make_train_step",
     "train_and_evaluate", "train_step", "DrjaxError",
 ]

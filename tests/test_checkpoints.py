@@ -1,0 +1,84 @@
+"""Checkpoints: loading for inference, half-written and leftover checkpoints, the saved config."""
+
+import json
+import shutil
+
+import jax
+import numpy as np
+import pytest
+
+from _train_fakes import FakeTrainIterator, fake_examples
+from drjax import checkpoints
+from drjax.configuration import load_config, to_json
+from drjax.errors import CheckpointError
+from drjax.models import DepthRefiner
+from drjax.train import train_and_evaluate
+
+
+def _train(workdir):
+    config = load_config("configs/smoke.py", ["--config.eval.max_examples=1"])
+    train_and_evaluate(config, workdir, train_iterator=FakeTrainIterator(batch_size=4),
+                       eval_examples=lambda: fake_examples(1))
+    return config
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ckpt") / "run"
+    _train(path)
+    return path
+
+
+def test_load_for_inference_restores_latest_params_on_one_device(workdir):
+    model, params, config = checkpoints.load_for_inference(workdir)
+    assert isinstance(model, DepthRefiner) and model.features == (8, 16)
+    assert config.train.steps == 6
+    leaves = jax.tree.leaves(params)
+    assert all(leaf.sharding.device_set == {jax.local_devices()[0]} for leaf in leaves)
+    # Trained: the zero-initialised head has moved.
+    assert float(np.abs(np.asarray(params["UNet_0"]["residual_head"]["kernel"])).max()) > 0
+
+
+def test_half_written_checkpoint_gives_a_clear_error(workdir, tmp_path):
+    broken = tmp_path / "broken"
+    shutil.copytree(workdir, broken)
+    state_dir = broken / "checkpoints" / "6" / "state"
+    for path in state_dir.rglob("*"):  # a copy that stopped half way: data files empty
+        if path.is_file() and "metadata" not in path.name:
+            path.write_bytes(b"")
+    with pytest.raises(CheckpointError, match=r"checkpoints/6: checkpoint is incomplete, corrupt"):
+        checkpoints.load_for_inference(broken)
+    with pytest.raises(CheckpointError, match="delete this step directory"):
+        _train(broken)  # resuming says the same, before any step
+
+
+def test_leftover_of_a_killed_save_is_ignored_and_removed(workdir, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(workdir, copy)
+    leftover = copy / "checkpoints" / "8.orbax-checkpoint-tmp-1700000000"
+    (leftover / "state").mkdir(parents=True)
+    (leftover / "state" / "junk").write_bytes(b"\x00" * 10)
+    checkpointer = checkpoints.Checkpointer(copy)
+    try:
+        assert checkpointer.latest_step() == 6
+    finally:
+        checkpointer.close()
+    assert not leftover.exists()
+
+
+def test_saved_config_is_the_resolved_config(workdir, tmp_path):
+    config = load_config("configs/smoke.py", ["--config.eval.max_examples=1"])
+    assert json.loads((workdir / "config.json").read_text()) == json.loads(to_json(config))
+    assert not list(workdir.glob("*.tmp"))
+    with pytest.raises(CheckpointError, match="no saved config"):
+        checkpoints.read_config(tmp_path)
+    (tmp_path / "config.json").write_text("{not json")
+    with pytest.raises(CheckpointError, match="config.json: saved config is not valid JSON"):
+        checkpoints.load_for_inference(tmp_path)
+
+
+def test_workdir_without_checkpoint_is_refused(tmp_path):
+    config = load_config("configs/smoke.py")
+    checkpoints.write_config(tmp_path, config)
+    with pytest.raises(CheckpointError, match="no complete checkpoint found"):
+        checkpoints.load_for_inference(tmp_path)
