@@ -86,8 +86,10 @@ class _TimedIterator:
         self.iterator.set_state(state)
 
     def seconds_per_step(self) -> float:
-        gaps = [b - a for a, b in zip(self.times[1:], self.times[2:])]  # after the compile
-        return sorted(gaps)[len(gaps) // 2] if gaps else float("nan")
+        """Median gap between batches over the later half (past compilation and warm-up)."""
+        gaps = [b - a for a, b in zip(self.times[1:], self.times[2:])]
+        steady = sorted(gaps[len(gaps) // 2 :])
+        return steady[len(steady) // 2] if steady else float("nan")
 
 
 def _train_iterator(config, data_dir):
@@ -131,6 +133,11 @@ def train_within(config, workdir, data_dir, *, seconds: float, plan: Plan, say) 
     fitted = plan.probe_steps + left / per_step if per_step > 0 else plan.min_steps
     steps = int(min(plan.max_steps, max(plan.min_steps, fitted)))
     say(f"training: {per_step:.2f} s/step here, {steps} steps fit the budget")
+    from drjax.evaluate import write_json
+
+    write_json(pathlib.Path(workdir) / "demo_plan.json", {
+        "budget_seconds": seconds, "probe_steps": plan.probe_steps, "seconds_per_step": per_step,
+        "first_step_seconds": first_step, "steps": steps})
     config.train.steps = steps
     return _common.train(config, workdir) if steps > plan.probe_steps else {}
 

@@ -43,6 +43,8 @@ def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
             assert (out / "infer" / "output" / f"{stem}{suffix}").is_file()
     timings = json.loads((out / "timings.json").read_text())
     assert set(timings) == {"prepare", "train", "evaluate", "infer"}
+    plan = json.loads((out / "runs" / "multiplicative" / "demo_plan.json").read_text())
+    assert plan["steps"] >= plan["probe_steps"] and plan["seconds_per_step"] > 0
     assert f"Everything is under {out}" in printed
     assert str(out / "runs" / "multiplicative") in printed
 
@@ -69,5 +71,6 @@ def test_plan_trades_minutes_for_data_and_keeps_a_reserve():
 def test_step_time_ignores_the_compiling_first_step():
     timed = demo._TimedIterator(iter(range(10)))
     assert list(timed) == list(range(10))
-    timed.times = [0.0, 30.0, 31.0, 32.5, 33.5, 34.5]  # 30 s compile, then ~1 s per step
+    # 30 s compile, two slow warm-up steps, then 1 s per step.
+    timed.times = [0.0, 30.0, 33.0, 36.0, 37.0, 38.0, 39.0, 40.0]
     assert timed.seconds_per_step() == pytest.approx(1.0)
