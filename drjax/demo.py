@@ -108,10 +108,10 @@ def _train_iterator(config, data_dir):
 
 def train_within(config, workdir, data_dir, *, seconds: float, plan: Plan, say) -> dict:
     """Trains `config` so that the whole run takes about `seconds`; returns the final metrics."""
+    from drjax import checkpoints
+    from drjax.evaluate import write_json
     from drjax.experiments import _common
     from drjax.train import train_and_evaluate
-
-    from drjax import checkpoints
 
     config.data.dir = str(data_dir)
     config.eval.max_examples = 0  # the demo evaluates the held-out split itself
@@ -133,8 +133,6 @@ def train_within(config, workdir, data_dir, *, seconds: float, plan: Plan, say) 
     fitted = plan.probe_steps + left / per_step if per_step > 0 else plan.min_steps
     steps = int(min(plan.max_steps, max(plan.min_steps, fitted)))
     say(f"training: {per_step:.2f} s/step here, {steps} steps fit the budget")
-    from drjax.evaluate import write_json
-
     write_json(pathlib.Path(workdir) / "demo_plan.json", {
         "budget_seconds": seconds, "probe_steps": plan.probe_steps, "seconds_per_step": per_step,
         "first_step_seconds": first_step, "steps": steps})
