@@ -93,3 +93,19 @@ def test_backbone_valid_input_is_used():
 def test_build_model_rejects_bad_config(config, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
         build_model(config)
+
+
+@pytest.mark.parametrize("name", ["default", "smoke", "synthetic", "synthetic_paper", "sceneflow",
+                                  "kitti2015", "middlebury", "ablation_additive"])
+def test_every_config_builds_its_model(name):
+    from drjax.configuration import load_config
+
+    config = load_config(f"configs/{name}.py", ["--config.train.steps=100"])
+    assert config.train.steps == 100
+    model = build_model(config.model)
+    assert model.mode == ("additive" if name == "ablation_additive" else "multiplicative")
+    if name == "synthetic":  # the demo's configuration: the measured best (see its docstring)
+        assert "backbone_valid" in model.extra_inputs and model.max_input_depth == 150.0
+    if name in ("default", "synthetic_paper"):  # the paper's network
+        assert model.extra_inputs == () and model.max_input_depth is None
+        assert not model.gate_residual

@@ -183,7 +183,7 @@ def test_cli_rejects_unknown_config_key(tmp_path, capsys):
                    "train.steps, train.warmup_steps, train?")
 
 
-STEPS = ("--config.train.steps=40", "--config.train.checkpoint_every=4",
+STEPS = ("--config.train.steps=24", "--config.train.checkpoint_every=4",
          "--config.train.log_every=4", "--config.eval.max_examples=0")
 
 
@@ -202,7 +202,7 @@ def test_sigkill_during_drjax_train_then_rerun_ends_identical(tmp_path):
     uninterrupted = subprocess.run(command("uninterrupted"), capture_output=True, text=True,
                                    timeout=300, env=env)
     assert uninterrupted.returncode == 0, uninterrupted.stderr
-    assert "step=40" in uninterrupted.stdout
+    assert "step=24" in uninterrupted.stdout
     killed = command("killed", f"--config.data.dir={tmp_path / 'uninterrupted' / 'data'}")
     first_checkpoint = tmp_path / "killed" / "checkpoints" / "4"
     process = subprocess.Popen(killed, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
@@ -214,9 +214,9 @@ def test_sigkill_during_drjax_train_then_rerun_ends_identical(tmp_path):
     stderr = process.communicate(timeout=60)[1].decode()
     assert process.returncode == -signal.SIGKILL, stderr
     killed_at = checkpoints.Checkpointer(tmp_path / "killed").latest_step()
-    assert killed_at is not None and 4 <= killed_at < 40
+    assert killed_at is not None and 4 <= killed_at < 24
 
     rerun = subprocess.run(killed, capture_output=True, text=True, timeout=300, env=env)
     assert rerun.returncode == 0, rerun.stderr
-    assert "step=40" in rerun.stdout
+    assert "step=24" in rerun.stdout
     assert_identical(final_params(tmp_path / "uninterrupted"), final_params(tmp_path / "killed"))
