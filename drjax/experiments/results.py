@@ -41,6 +41,18 @@ def hardware() -> str:
             f"{jax.devices()[0].platform.upper()}")
 
 
+def source_revision() -> str:
+    """The git commit of the drjax source tree that produced the numbers, if it is a checkout."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=10, cwd=pathlib.Path(__file__).parent)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() or "unknown"
+
+
 def run_middlebury(setup: default.Setup, root: str, *, kfold_steps: int) -> dict[str, Any]:
     """Zero-shot evaluation of the synthetic model on the Middlebury v2 scenes, then 4-fold
     cross-validation over scenes, each fold fine-tuned from the synthetic model."""
@@ -100,6 +112,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
         table1_clamp = None
     context = {
         "command": command, "hardware": hardware(), "started": started,
+        "revision": source_revision(),
         "timings": dict(setup.timer.seconds), "config": config,
         "config_name": str(_common.config_path(setup.config)),
         "data": setup.synthetic_options() if not setup.data_dir else {"data_dir": setup.data_dir},
@@ -177,7 +190,8 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         "# drjax results", "",
         "Measured by drjax itself; regenerate everything (reusing finished runs in the output "
         "folder) with:", "", "```", ctx["command"], "```", "",
-        f"Hardware: {ctx['hardware']}. Run started {ctx['started']:%Y-%m-%d %H:%M} UTC. "
+        f"Hardware: {ctx['hardware']}. Run started {ctx['started']:%Y-%m-%d %H:%M} UTC from "
+        f"drjax commit {ctx['revision']}. "
         "The machine was shared with other jobs, so times are upper bounds.", "",
         "## Setup", "",
         f"- Data: {_describe_data(data)}, backbone {label}; split as `drjax prepare` wrote it: "
