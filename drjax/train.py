@@ -153,7 +153,7 @@ def _atomic_write_json(path: pathlib.Path, payload) -> None:
 
 
 def _truncate_metrics_log(workdir: pathlib.Path, last_step: int) -> None:
-    """Drops records logged after the checkpoint a resumed run restarts from."""
+    """Keeps only the records up to `last_step` in workdir/metrics.jsonl."""
     path = workdir / JSONL_NAME
     if not path.is_file():
         return
@@ -204,7 +204,6 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
         process_count=jax.process_count(),
     )
     is_chief = jax.process_index() == 0
-    steps, every = int(config.train.steps), int(config.train.checkpoint_every)
     data_dir = _resolve_data_dir(config, workdir) if train_iterator is None else None
     if train_iterator is None:
         from drjax.data import pipeline
@@ -223,6 +222,8 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
                                            where=str(workdir))
         if is_chief:
             checkpoints.write_config(workdir, config)
+            # Records logged after the checkpoint we restart from would appear twice.
+            _truncate_metrics_log(workdir, latest or 0)
         state_sharding = distributed.replicated_sharding(mesh)
         step_fn, step_fn_optimizer = compiled_train_step(config, mesh)
         if latest is not None:
@@ -230,8 +231,6 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
             state, data_state = checkpointer.restore(latest, abstract)
             if data_state:
                 train_iterator.set_state(data_state)
-            if is_chief:
-                _truncate_metrics_log(workdir, latest)
         else:
             state = create_sharded_state(model, step_fn_optimizer, config, mesh)
             if config.train.init_from:
@@ -239,9 +238,9 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
                     config.train.init_from, sharding=state_sharding, config=config)
                 state = state.replace(params=params)
 
-        last = _run_steps(state, step_fn, train_iterator, checkpointer, config,
-                          workdir=workdir, data_dir=data_dir, mesh=mesh, is_chief=is_chief)
-        state, train_scores = last
+        state, train_scores = _run_steps(
+            state, step_fn, train_iterator, checkpointer, config, workdir=workdir,
+            data_dir=data_dir, mesh=mesh, is_chief=is_chief)
         checkpointer.wait()
     finally:
         checkpointer.close()
