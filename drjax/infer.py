@@ -223,6 +223,7 @@ def read_disparity(path) -> np.ndarray:
 def prepare_pair(files: PairFiles, camera: CameraInfo | None, *, backbone=None) -> PreparedPair:
     """Reads and checks one pair; raises InputError naming the file and the problem."""
     from drjax.backbones import fill_invalid_along_rows, make_backbone
+    from drjax.backbones.files import check_disparity_values
 
     left, right = formats.read_rgb(files.left), formats.read_rgb(files.right)
     if left.shape != right.shape:
@@ -246,6 +247,7 @@ def prepare_pair(files: PairFiles, camera: CameraInfo | None, *, backbone=None) 
         if raw.shape != left.shape[:2]:
             raise InputError(f"disparity is {raw.shape[1]}x{raw.shape[0]}, the images are "
                              f"{left.shape[1]}x{left.shape[0]} (W x H)", files.disparity)
+        check_disparity_values(raw, files.disparity)
         valid = np.isfinite(raw) & (raw > 0)
         disparity = fill_invalid_along_rows(raw, valid)
     else:

@@ -76,13 +76,18 @@ def test_files_backbone_reads_npy_pfm_and_kitti_png_by_name(tmp_path):
         assert valid.all()
 
 
-def test_files_backbone_marks_nan_and_negative_invalid_and_fills(tmp_path):
+def test_files_backbone_fills_zero_and_inf_and_refuses_nan_and_negative(tmp_path):
     values = np.full((6, 8), 7.0, np.float32)
-    values[0, 0], values[1, 3], values[2, 5] = np.nan, -2.0, np.inf
+    values[0, 0], values[2, 5] = 0.0, np.inf
     np.save(tmp_path / "x.npy", values)
     disparity, valid = run_backbone(FilesBackbone(tmp_path), _example("x"))
-    assert valid.sum() == 48 - 3 and valid[0, 0] == valid[1, 3] == valid[2, 5] == 0
+    assert valid.sum() == 48 - 2 and valid[0, 0] == valid[2, 5] == 0
     np.testing.assert_array_equal(disparity, np.full((6, 8), 7.0))
+    for bad, message in [(np.nan, "1 NaN pixel"), (-2.0, "1 negative pixel")]:
+        values[1, 3] = bad
+        np.save(tmp_path / "x.npy", values)
+        with pytest.raises(InputError, match=rf"x\.npy: disparity has {message}"):
+            run_backbone(FilesBackbone(tmp_path), _example("x"))
 
 
 def test_files_backbone_errors_name_the_file_and_problem(tmp_path):

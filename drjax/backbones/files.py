@@ -38,11 +38,30 @@ def read_disparity_file(path) -> np.ndarray:
     return array.astype(np.float32)
 
 
+def check_disparity_values(disparity: np.ndarray, path) -> None:
+    """Refuses values no network means: NaN, or negative disparity (a left-view disparity is >= 0).
+
+    0 and +inf stay allowed: they are the KITTI and Middlebury markers of "no estimate".
+    """
+    nan = int(np.isnan(disparity).sum())
+    if nan:
+        raise InputError(
+            f"disparity has {nan} NaN pixel(s); mark pixels without an estimate with 0 or inf", path
+        )
+    negative = int((disparity < 0).sum())
+    if negative:
+        raise InputError(
+            f"disparity has {negative} negative pixel(s) (min {float(np.min(disparity)):.3g}); a "
+            "left-view disparity is >= 0, with 0 or inf marking no estimate",
+            path,
+        )
+
+
 class FilesBackbone:
     """Reads `<directory>/<example id><suffix>` (or the id's last path part) for each example.
 
-    Non-finite, zero or negative values are the network's "no estimate": they are marked
-    invalid in backbone_valid and filled along rows, like SGBM's holes.
+    0 and +inf are the network's "no estimate": they are marked invalid in backbone_valid and
+    filled along rows, like SGBM's holes. NaN or negative values are refused (`InputError`).
     """
 
     needs_example_id = True
@@ -85,6 +104,7 @@ class FilesBackbone:
                 f"{np.shape(left)[1]}x{np.shape(left)[0]} (W x H)",
                 path,
             )
+        check_disparity_values(disparity, path)
         valid = np.isfinite(disparity) & (disparity > 0)
         filled = fill_invalid_along_rows(disparity, valid, min_disparity=self.min_disparity)
         return filled, valid.astype(np.uint8)
