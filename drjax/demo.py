@@ -4,7 +4,8 @@ Everything goes under one folder (default ./drjax-demo):
 
   data/synthetic/      the rendered synthetic world with SGBM disparities (TFDS array_record)
   runs/multiplicative/ the training workdir: config.json, checkpoints/, metrics.jsonl
-  eval/                metrics.json, per_image.csv, table.md (the paper's Table 1 layout)
+  eval/                metrics.json, per_image.csv, table.md (the paper's Table 1 layout),
+                       clamp_only.json (the network's output zeroed: the input clamp alone)
   quadratic/           quadratic.json, quadratic.png (error vs distance, the paper's Fig. 2)
   shading/             shading.png (the paper's Fig. 1)
   infer/input, infer/output   a few held-out pairs as files, and what `drjax infer` made of them
@@ -202,6 +203,29 @@ def evaluate_held_out(workdir, data_dir, out: pathlib.Path, *, label: str, progr
     return {"summary": result.summary, "written": written, "quadratic": quadratic}
 
 
+def evaluate_clamp_only(workdir, data_dir, out: pathlib.Path, *, progress: bool):
+    """The held-out scores with the network's output zeroed: what the input clamp alone does.
+
+    None when the model has no clamp (then "w/o DR" already is the network-free result).
+    """
+    import jax
+    import numpy as np
+
+    from drjax import checkpoints, evaluate
+    from drjax.data import pipeline
+
+    model, params, _ = checkpoints.load_for_inference(workdir)
+    if getattr(model, "max_input_depth", None) is None:
+        return None
+    silent = jax.tree_util.tree_map_with_path(
+        lambda path, leaf: np.zeros_like(leaf) if "residual_head" in jax.tree_util.keystr(path)
+        else leaf, params)
+    result = evaluate.evaluate(model, silent, pipeline.iterate_examples(str(data_dir), split="test"),
+                               progress=progress)
+    evaluate.write_json(out / "eval" / "clamp_only.json", result.summary)
+    return {"summary": result.summary, "clamp": float(model.max_input_depth)}
+
+
 def run_demo(
     out="drjax-demo",
     *,
@@ -246,11 +270,15 @@ def run_demo(
     with timer.stage("evaluate"):
         say("[3/4] evaluating the held-out split")
         evaluation = evaluate_held_out(workdir, data_dir, out, label=label, progress=progress)
+        clamp_only = evaluate_clamp_only(workdir, data_dir, out, progress=progress)
     with timer.stage("infer"):
         say(f"[4/4] drjax infer on {plan.infer_pairs} held-out pairs")
         report = infer_held_out(workdir, data_dir, out / "infer", count=plan.infer_pairs)
     summary = evaluation["summary"]
-    table = evaluate.markdown_table({label: summary})
+    rows = {label: summary}
+    if clamp_only:
+        rows[f"{label}, clamp at {clamp_only['clamp']:g} m only"] = clamp_only["summary"]
+    table = evaluate.markdown_table(rows)
     elapsed = time.perf_counter() - started
     lines = [
         "",
@@ -258,6 +286,13 @@ def run_demo(
         f"{summary['protocol']['max_depth']:g} m",
         table.rstrip(),
         evaluate.change_line(summary),
+    ]
+    if clamp_only:
+        change = evaluate.relative_change(summary["backbone"]["depth_error"],
+                                          clamp_only["summary"]["refined"]["depth_error"])
+        lines.append(f"(Second row: the refiner with its network output zeroed, i.e. only the "
+                     f"input clamp; it changes depth error by {change * 100:+.1f} % alone.)")
+    lines += [
         "",
         f"drjax demo finished in {elapsed / 60:.1f} min. Everything is under {out}:",
         f"  data set        {data_dir}",

@@ -24,6 +24,13 @@ def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
     assert "Depth error (m) with DR" in printed and "D1-3px w/o DR" in printed
     assert re.search(r"Change with DR \(relative\): Depth error \(m\) [+-]\d+\.\d %", printed)
 
+    # The ablation row: the same refiner with its network output zeroed (the input clamp only).
+    clamp_row = next(line for line in printed.splitlines() if "clamp at 150 m only" in line)
+    clamp_only = json.loads((out / "eval" / "clamp_only.json").read_text())
+    assert f"{clamp_only['refined']['depth_error']:.3f}" == clamp_row.split("|")[2].strip()
+    assert clamp_only["backbone"] == pytest.approx(
+        json.loads((out / "eval" / "metrics.json").read_text())["backbone"])
+
     metrics = json.loads((out / "eval" / "metrics.json").read_text())
     assert f"{metrics['backbone']['depth_error']:.3f}" == cells[1]  # the table is metrics.json
     assert f"{metrics['refined']['epe']:.3f}" == cells[2]
