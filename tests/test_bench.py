@@ -35,7 +35,7 @@ def test_tiny_benchmark_json_has_contract_keys(tmp_path):
     # One real run, as small as it gets (each worker is a fresh process: ~3 s to import JAX).
     config = harness.BenchConfig(
         train_shape=(1, 16, 32), infer_shape=(1, 13, 30), scaling_shapes=(),
-        matmul_size=64, rounds=2, calls_per_round=1, scaling_calls=1, features=(8, 16),
+        matmul_size=64, rounds=2, calls_per_round=1, features=(8, 16),
         torch=HAS_TORCH)
     result = harness.run_benchmark(config, progress=False)
     out = tmp_path / "bench.json"
@@ -81,3 +81,20 @@ def test_bench_command_rejects_non_json_out(tmp_path):
     args = parser.parse_args(["--out", str(tmp_path / "x.txt")])
     with pytest.raises(ConfigError, match="--out must name a .json file"):
         bench_command.run(args)
+
+
+def test_fast_xla_flags_append_and_respect_the_user():
+    from drjax import xla_flags
+
+    ynn = "--xla_cpu_experimental_ynn_fusion_type"
+    env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
+    xla_flags.apply_fast_cpu_flags(env)
+    assert env["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=4 {ynn}="
+    xla_flags.apply_fast_cpu_flags(env)  # idempotent
+    assert env["XLA_FLAGS"].count(ynn) == 1
+    user = {"XLA_FLAGS": f"{ynn}=individual_convolution"}
+    xla_flags.apply_fast_cpu_flags(user)
+    assert user["XLA_FLAGS"] == f"{ynn}=individual_convolution"
+    opted_out = {"DRJAX_NO_XLA_FLAGS": "1"}
+    assert xla_flags.apply_fast_cpu_flags(opted_out) is False
+    assert "XLA_FLAGS" not in opted_out

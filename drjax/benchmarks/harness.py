@@ -34,20 +34,21 @@ class BenchConfig:
     train_shape: tuple[int, int, int] = (4, 256, 512)
     infer_shape: tuple[int, int, int] = (1, *wl.KITTI_SIZE)
     scaling_shapes: tuple[tuple[int, int, int], ...] = (
-        (1, 128, 256), (2, 128, 256), (4, 128, 256), (1, 256, 512), (2, 256, 512),
-        (4, 256, 512), (1, 512, 1024))
+        (1, 128, 256), (2, 128, 256), (4, 128, 256), (1, 256, 512), (4, 256, 512),
+        (1, 512, 1024))
     matmul_size: int = 4096
-    rounds: int = 5
+    rounds: int = 4
     calls_per_round: int = 2
-    scaling_calls: int = 3
+    scaling_rounds: int = 2
+    scaling_calls: int = 2
     features: tuple[int, ...] = wl.FEATURES
     torch: bool = True
 
     @classmethod
     def quick(cls, **overrides) -> BenchConfig:
         """About a minute or two on 2 cores: smaller train batch, fewer rounds, 3 scaling points."""
-        settings = dict(train_shape=(1, 256, 512), rounds=3, calls_per_round=1, scaling_calls=2,
-                        scaling_shapes=((1, 128, 256), (2, 128, 256), (1, 256, 512)),
+        settings = dict(train_shape=(1, 256, 512), rounds=3, calls_per_round=1, scaling_rounds=1,
+                        scaling_shapes=((1, 64, 128), (1, 128, 256), (2, 128, 256)),
                         matmul_size=2048)
         settings.update(overrides)
         return cls(**settings)
@@ -56,7 +57,7 @@ class BenchConfig:
 class Worker:
     """A running worker process: `ready` info, `run(n)` timings, `close()` -> stats."""
 
-    def __init__(self, framework: str, workload: wl.Workload):
+    def __init__(self, framework: str, workload: wl.Workload, env: dict | None = None):
         self.framework, self.workload = framework, workload
         self._stderr = tempfile.TemporaryFile(mode="w+")
         command = [sys.executable, str(WORKER), "--framework", framework,
@@ -65,7 +66,7 @@ class Worker:
                    "--features", *map(str, workload.features)]
         self._process = subprocess.Popen(
             command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr,
-            text=True, env=os.environ.copy())
+            text=True, env=os.environ.copy() if env is None else env)
         self.info = self._receive("ready")
 
     def _receive(self, event: str) -> dict:
@@ -115,6 +116,7 @@ def summarise(framework: str, workload: wl.Workload, info: dict, times: list[flo
         "rss_before_setup_bytes": info.get("rss_before_setup_bytes"),
         "device_peak_bytes": stats.get("device_peak_bytes"),
         "flops": info.get("flops"), "bytes_accessed": info.get("bytes_accessed"),
+        "xla_temp_bytes": info.get("xla_temp_bytes"),
     }
     return result
 
@@ -193,7 +195,7 @@ def run_benchmark(config: BenchConfig, *, progress: bool = True) -> dict:
     scaling = []
     for shape in config.scaling_shapes:
         scaling_wl = wl.Workload("train", *shape, feats)
-        measured = compare(scaling_wl, frameworks, 1, config.scaling_calls)
+        measured = compare(scaling_wl, frameworks, config.scaling_rounds, config.scaling_calls)
         bar.update(1)
         scaling.append({"shape": list(shape), "megapixels": scaling_wl.megapixels,
                         **{f: measured[f]["median_s"] for f in frameworks}})

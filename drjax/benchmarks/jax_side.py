@@ -155,6 +155,10 @@ class JaxSide:
         self.info["compile_s"] = time.perf_counter() - start
         self.info["flops"] = cost_flops(compiled)
         self.info["bytes_accessed"] = cost_bytes(compiled)
+        try:  # XLA's buffer assignment: deterministic, unlike peak RSS
+            self.info["xla_temp_bytes"] = int(compiled.memory_analysis().temp_size_in_bytes)
+        except Exception:  # noqa: BLE001  (backends without memory analysis)
+            self.info["xla_temp_bytes"] = None
         if w.task == "train":
             state = list(args)
 
