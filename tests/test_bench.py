@@ -63,6 +63,8 @@ def test_tiny_benchmark_json_has_contract_keys(tmp_path):
     assert {(p["workload"], p["framework"]) for p in points} >= {("train", "drjax")}
     assert loaded["roofline"]["peak_gflops_per_s"] == max(
         loaded["matmul_peak"]["gflops_per_s"].values())
+    assert loaded["matmul_peak"]["gflops_per_s"]["drjax"] == pytest.approx(
+        2 * 64**3 / loaded["matmul_peak"]["drjax"]["min_s"] / 1e9)
     assert "| train 1x16x32 | drjax |" in harness.format_table(loaded)
 
 

@@ -48,7 +48,7 @@ class BenchConfig:
     def quick(cls, **overrides) -> BenchConfig:
         """About a minute or two on 2 cores: smaller train batch, fewer rounds, 3 scaling points."""
         settings = dict(train_shape=(1, 256, 512), rounds=3, calls_per_round=1, scaling_rounds=1,
-                        scaling_shapes=((1, 64, 128), (1, 128, 256), (2, 128, 256)),
+                        scaling_shapes=((1, 64, 128), (2, 128, 256)),
                         matmul_size=2048)
         settings.update(overrides)
         return cls(**settings)
@@ -183,7 +183,7 @@ def run_benchmark(config: BenchConfig, *, progress: bool = True) -> dict:
                file=sys.stderr)
     feats = tuple(config.features)
     peak = compare(wl.Workload("peak", 1, config.matmul_size, config.matmul_size, feats),
-                   frameworks, 2, 3)
+                   frameworks, 2, 4)
     bar.update(2)
     train_wl = wl.Workload("train", *config.train_shape, feats)
     train = compare(train_wl, frameworks, config.rounds, config.calls_per_round, bar)
@@ -201,7 +201,9 @@ def run_benchmark(config: BenchConfig, *, progress: bool = True) -> dict:
                         **{f: measured[f]["median_s"] for f in frameworks}})
     bar.close()
 
-    peak_gflops = {f: peak[f]["flops"] / peak[f]["median_s"] / 1e9 for f in frameworks}
+    # The roof is the best matmul rate seen (fastest call), not the median: on a shared machine
+    # a median roof can fall below what a busy model workload reaches.
+    peak_gflops = {f: peak[f]["flops"] / peak[f]["min_s"] / 1e9 for f in frameworks}
     result = {
         "speedup_train": _speedup(train),
         "speedup_infer": _speedup(infer),
@@ -218,7 +220,8 @@ def run_benchmark(config: BenchConfig, *, progress: bool = True) -> dict:
         "scaling": {"points": scaling,
                     "fit": {f: linear_fit([(p["megapixels"], p[f]) for p in scaling])
                             for f in frameworks} if n_scaling >= 2 else None},
-        "matmul_peak": {"size": config.matmul_size, "gflops_per_s": peak_gflops},
+        "matmul_peak": {"size": config.matmul_size, "gflops_per_s": peak_gflops,
+                        **{f: peak[f] for f in frameworks}},
     }
     result["roofline"] = roofline_points(result)
     return result

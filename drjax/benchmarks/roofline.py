@@ -63,7 +63,8 @@ def plot_roofline(result: dict, path: Path) -> Path:
     ax.set_ylabel("achieved GFLOP/s (XLA FLOP count / median time)")
     ax.set_title(f"Roofline on {result.get('cpu', '')} ({result.get('cpu_count')} cores)",
                  fontsize=9)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.set_ylim(0, 1.35 * roof["peak_gflops_per_s"])
+    ax.legend(loc="upper right", fontsize=8, ncol=3)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
