@@ -41,6 +41,16 @@ def hardware() -> str:
             f"{jax.devices()[0].platform.upper()}")
 
 
+def _first_start(out: pathlib.Path) -> datetime.datetime:
+    """When the first run into `out` started (a rerun reuses its trainings: keep that date)."""
+    path = out / "started.txt"
+    if path.is_file():
+        return datetime.datetime.fromisoformat(path.read_text().strip())
+    now = datetime.datetime.now(datetime.UTC)
+    evaluate.write_text_atomic(path, now.isoformat() + "\n")
+    return now
+
+
 def source_revision() -> str:
     """The git commit of the drjax source tree that produced the numbers, if it is a checkout."""
     import subprocess
@@ -83,7 +93,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
                 publish: str | None = None, command: str = "drjax experiment results",
                 paper_faithful: bool = True) -> pathlib.Path:
     """Runs everything and writes OUT/RESULTS.md (+ OUT/results/*.png); returns its path."""
-    started = datetime.datetime.now(datetime.UTC)
+    started = _first_start(setup.out)
     ablation = default.run_ablation(setup)
     table1 = default.run_eval(setup)
     paper = default.run_paper_faithful(setup) if paper_faithful else None
@@ -177,8 +187,16 @@ def _clamp_rows(label, summary, clamp_summary, clamp) -> tuple[dict, str]:
         return rows, ""
     rows[f"{label}, depth clamped at {clamp:g} m, no network"] = clamp_summary
     verdict = _verdict(clamp_summary).replace("Refinement", "the clamp alone")
+    share = _network_share(summary, clamp_summary)
     return rows, (f" The second row is the model's input clamp alone (Z_a capped at {clamp:g} m, "
-                  f"no network) in the DR columns: {verdict}")
+                  f"no network) in the DR columns: {verdict} {share}")
+
+
+def _network_share(summary, clamp_summary) -> str:
+    """What the network adds on top of its input clamp (the honest share of the learning)."""
+    change = evaluate.relative_change(clamp_summary["refined"]["depth_error"],
+                                      summary["refined"]["depth_error"])
+    return f"On top of the clamp, the network changed the depth error by {_percent(change)}."
 
 
 def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
@@ -190,8 +208,9 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         "# drjax results", "",
         "Measured by drjax itself; regenerate everything (reusing finished runs in the output "
         "folder) with:", "", "```", ctx["command"], "```", "",
-        f"Hardware: {ctx['hardware']}. Run started {ctx['started']:%Y-%m-%d %H:%M} UTC from "
-        f"drjax commit {ctx['revision']}. "
+        f"Hardware: {ctx['hardware']}. First run into this folder started "
+        f"{ctx['started']:%Y-%m-%d %H:%M} UTC; this text was written from drjax commit "
+        f"{ctx['revision']}. "
         "The machine was shared with other jobs, so times are upper bounds.", "",
         "## Setup", "",
         f"- Data: {_describe_data(data)}, backbone {label}; split as `drjax prepare` wrote it: "
@@ -330,4 +349,11 @@ def _middlebury_section(real, clamp) -> list[str]:
         "± sample std over folds):", "",
     ]
     lines += kfold.kfold_markdown(report, label=label).rstrip().splitlines()
-    return lines + ["", _verdict(report["mean"]), ""]
+    lines += ["", _verdict(report["mean"])]
+    if real.get("clamp") is not None:
+        per_fold_clamp = real["clamp"]["refined"]["depth_error"]
+        lines[-1] += (f" For comparison, the input clamp alone on the same {zero['num_images']} "
+                      f"scenes gives a mean depth error of {per_fold_clamp:.3f} m (one scene per "
+                      "fold, so the means are over the same images). " + _network_share(
+                          {"refined": report["mean"]["refined"]}, real["clamp"]))
+    return lines + [""]
