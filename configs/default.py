@@ -42,6 +42,7 @@ def get_config() -> ml_collections.ConfigDict:
     config.train.end_learning_rate_factor = 0.01  # cosine decays to lr * this
     config.train.weight_decay = 1e-4
     config.train.grad_clip_norm = 1.0
+    config.train.loss_weighting = "none"  # the paper; "depth" weighs pixels by Z_a (beyond it)
     config.train.max_depth = 100.0  # metres; pixels beyond are not trained on (the paper)
     config.train.log_every = 50
     config.train.checkpoint_every = 1000

@@ -23,7 +23,7 @@ import optax
 from ml_collections import ConfigDict
 
 from drjax import checkpoints, distributed, train_metrics
-from drjax.errors import DrjaxError, InputError
+from drjax.errors import ConfigError, DrjaxError, InputError
 from drjax.metrics_writer import JSONL_NAME, MetricsWriter
 from drjax.models import build_model
 from drjax.optim import learning_rate_schedule, make_optimizer
@@ -68,7 +68,8 @@ def init_train_state(model, optimizer, *, seed: int, batch) -> TrainState:
     )
 
 
-def train_step(state: TrainState, batch, *, model, optimizer, max_depth: float):
+def train_step(state: TrainState, batch, *, model, optimizer, max_depth: float,
+               loss_weighting: str = "none"):
     """One optimiser step on `batch` (arrays (B, H, W[, 3]) as make_train_iterator yields them).
 
     Returns:
@@ -80,7 +81,8 @@ def train_step(state: TrainState, batch, *, model, optimizer, max_depth: float):
     def loss_fn(params):
         outputs = model.apply({"params": params}, **train_metrics.model_inputs(batch),
                               rngs={"dropout": step_rng})
-        scores = train_metrics.score(outputs, batch, mode=model.mode, max_depth=max_depth)
+        scores = train_metrics.score(outputs, batch, mode=model.mode, max_depth=max_depth,
+                                     loss_weighting=loss_weighting)
         return scores["loss"], scores
 
     grads, scores = jax.grad(loss_fn, has_aux=True)(state.params)
@@ -90,10 +92,12 @@ def train_step(state: TrainState, batch, *, model, optimizer, max_depth: float):
     return new_state, dict(scores, grad_norm=optax.tree.norm(grads))
 
 
-def make_train_step(model, optimizer, *, max_depth: float, mesh, state_sharding):
+def make_train_step(model, optimizer, *, max_depth: float, mesh, state_sharding,
+                    loss_weighting: str = "none"):
     """`train_step` jitted over `mesh`: batch split on "data", state as `state_sharding`
     (replicated), the input state donated."""
-    step = functools.partial(train_step, model=model, optimizer=optimizer, max_depth=max_depth)
+    step = functools.partial(train_step, model=model, optimizer=optimizer, max_depth=max_depth,
+                             loss_weighting=loss_weighting)
     return jax.jit(
         step,
         in_shardings=(state_sharding, distributed.data_sharding(mesh)),
@@ -106,17 +110,25 @@ def compiled_train_step(config, mesh):
     """(jitted train step, its optimiser) for `config` on `mesh`, shared by every run in this
     process with the same model and optimiser settings."""
     optimizer_settings = json.dumps({k: config.train[k] for k in OPTIMIZER_KEYS})
+    weighting = str(config.train.get("loss_weighting", "none"))
+    if weighting not in train_metrics.LOSS_WEIGHTINGS:
+        raise ConfigError(f"config.train.loss_weighting must be one of "
+                          f"{tuple(train_metrics.LOSS_WEIGHTINGS)}, got {weighting!r}")
+    if weighting != "none" and config.model.mode != "multiplicative":
+        raise ConfigError(f"config.train.loss_weighting={weighting!r} needs "
+                          "model.mode='multiplicative'")
     return _cached_train_step(build_model(config.model), optimizer_settings,
-                              float(config.train.max_depth), mesh)
+                              float(config.train.max_depth), mesh, weighting)
 
 
 @functools.lru_cache(maxsize=8)
-def _cached_train_step(model, optimizer_settings: str, max_depth: float, mesh):
+def _cached_train_step(model, optimizer_settings: str, max_depth: float, mesh, weighting: str):
     """One jitted step per (model, optimiser settings, mesh): k-fold runs and repeated runs in
     one process reuse the compiled program instead of compiling it again."""
     optimizer = make_optimizer(ConfigDict(json.loads(optimizer_settings)))
     step = make_train_step(model, optimizer, max_depth=max_depth, mesh=mesh,
-                           state_sharding=distributed.replicated_sharding(mesh))
+                           state_sharding=distributed.replicated_sharding(mesh),
+                           loss_weighting=weighting)
     return step, optimizer
 
 

@@ -44,7 +44,32 @@ def training_mask(batch: Mapping, *, max_depth: float) -> jax.Array:
     return mask & below & (batch["valid"] > 0)
 
 
-def score(outputs: Mapping, batch: Mapping, *, mode: str, max_depth: float) -> dict:
+# Share of the depth weight in the pixel weights (1 - share) + share * Z_a / mean(Z_a).
+LOSS_WEIGHTINGS = {"none": 0.0, "balanced": 0.5, "depth": 1.0}
+
+
+def depth_weighted_relative_loss(residual, depth_backbone, depth_gt, mask, *,
+                                 depth_share: float = 1.0) -> jax.Array:
+    """The relative loss with pixel weights (1 - s) + s Z_a / (per-image mean Z_a), s =
+    `depth_share` (arrays (B, H, W)).
+
+    |(Z_gt - Z_a)/Z_a - f| * Z_a / mean(Z_a) = |Z_gt - Z| / mean(Z_a): the depth error the
+    evaluation counts, in units of the image's mean depth, so it stays scale-invariant
+    (calibration-equivariant) while far pixels, which carry most of the error in metres, count
+    as much as they do there. With s = 1 near pixels (large disparities) count little, which
+    lets the EPE grow; s = 0.5 ("balanced") keeps half of the paper's relative loss.
+    """
+    usable = mask & (depth_backbone > 0)
+    safe = jnp.where(usable, depth_backbone, 1.0)
+    scale = losses.masked_mean(safe, usable, axis=(-2, -1))[..., None, None]
+    weights = jnp.where(usable, (1 - depth_share) + depth_share * safe / jnp.maximum(scale, 1e-6),
+                        0.0)
+    target = (depth_gt - safe) / safe
+    return losses.masked_mean(jnp.abs(target - residual), weights)
+
+
+def score(outputs: Mapping, batch: Mapping, *, mode: str, max_depth: float,
+          loss_weighting: str = "none") -> dict:
     """Loss, depth error (m) and EPE (px) of the refined depth, means over the batch's images.
 
     Args:
@@ -52,11 +77,18 @@ def score(outputs: Mapping, batch: Mapping, *, mode: str, max_depth: float) -> d
       batch: the batch they came from.
       mode: the refinement mode (which loss trains the residual).
       max_depth: farthest depth scored, metres.
+      loss_weighting: "none" (the paper), "balanced" or "depth" (multiplicative only; see
+        `depth_weighted_relative_loss`).
     """
     mask = training_mask(batch, max_depth=max_depth)
-    loss = losses.depth_loss(
-        outputs["residual"], outputs["depth_backbone"], batch["depth_gt"], mask, mode=mode
-    )
+    if loss_weighting != "none" and mode == "multiplicative":
+        loss = depth_weighted_relative_loss(
+            outputs["residual"], outputs["depth_backbone"], batch["depth_gt"], mask,
+            depth_share=LOSS_WEIGHTINGS[loss_weighting])
+    else:
+        loss = losses.depth_loss(
+            outputs["residual"], outputs["depth_backbone"], batch["depth_gt"], mask, mode=mode
+        )
     per_image = lambda v: jnp.reshape(v, (-1, 1, 1))  # noqa: E731
     disparity = geometry.depth_to_disparity(
         outputs["depth"], focal=per_image(batch["focal"]), baseline=per_image(batch["baseline"]),

@@ -13,7 +13,7 @@ import pytest
 from tensorboardX.proto import event_pb2
 
 from _train_fakes import FakeTrainIterator, fake_examples, make_batch
-from drjax import checkpoints, cli, train_metrics
+from drjax import checkpoints, cli, train, train_metrics
 from drjax.configuration import load_config
 from drjax.errors import CheckpointError, ConfigError, DrjaxError, InputError
 from drjax.metrics_writer import MetricsWriter, read_jsonl
@@ -220,3 +220,30 @@ def test_sigkill_during_drjax_train_then_rerun_ends_identical(tmp_path):
     assert rerun.returncode == 0, rerun.stderr
     assert "step=24" in rerun.stdout
     assert_identical(final_params(tmp_path / "uninterrupted"), final_params(tmp_path / "killed"))
+
+
+def test_depth_weighted_loss_is_depth_error_in_units_of_mean_depth():
+    batch = make_batch(0, 0, batch_size=2, height=8, width=16)
+    depth_backbone = batch["focal"][:, None, None] * batch["baseline"][:, None, None] / (
+        batch["disparity_backbone"])
+    residual = np.linspace(-0.2, 0.2, depth_backbone.size, dtype=np.float32).reshape(
+        depth_backbone.shape)
+
+    def loss(scale):
+        scaled = dict(batch, depth_gt=batch["depth_gt"] * scale)
+        outputs = {"depth": scale * depth_backbone * (1 + residual), "residual": residual,
+                   "depth_backbone": scale * depth_backbone}
+        return float(train_metrics.score(outputs, scaled, mode="multiplicative", max_depth=1e4,
+                                         loss_weighting="depth")["loss"])
+
+    mask = np.asarray(train_metrics.training_mask(batch, max_depth=1e4))
+    error = np.abs(batch["depth_gt"] - depth_backbone * (1 + residual))
+    mean_depth = np.array([depth_backbone[i][mask[i]].mean() for i in range(2)])[:, None, None]
+    expected = (error / mean_depth)[mask].mean()
+    assert loss(1.0) == pytest.approx(expected, rel=1e-4)
+    assert loss(7.0) == pytest.approx(expected, rel=1e-4)  # calibration-invariant
+    with pytest.raises(ConfigError, match="loss_weighting must be one of"):
+        train.compiled_train_step(smoke_config("--config.train.loss_weighting=inverse"), None)
+    with pytest.raises(ConfigError, match="'depth' needs model.mode='multiplicative'"):
+        train.compiled_train_step(smoke_config("--config.train.loss_weighting=depth",
+                                               "--config.model.mode=additive"), None)
