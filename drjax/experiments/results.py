@@ -124,7 +124,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
         "command": command, "hardware": hardware(), "started": started,
         "revision": source_revision(),
         "timings": dict(setup.timer.seconds), "config": config,
-        "config_name": str(_common.config_path(setup.config)),
+        "config_name": _shown_path(_common.config_path(setup.config)),
         "data": setup.synthetic_options() if not setup.data_dir else {"data_dir": setup.data_dir},
         "label": _common.backbone_label(setup.data()),
         "splits": _splits(setup.data()),
@@ -143,6 +143,14 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
             shutil.copyfile(figures_dir / f"{name}.png", docs / "results" / f"{name}.png")
         evaluate.write_text_atomic(docs / "RESULTS.md", text)
     return path
+
+
+def _shown_path(path: pathlib.Path) -> str:
+    """A config inside the repository as `configs/x.py`, anything else as given."""
+    try:
+        return str(path.resolve().relative_to(_common.CONFIG_DIR.parent))
+    except ValueError:
+        return str(path)
 
 
 def _splits(data_dir) -> dict[str, int]:
