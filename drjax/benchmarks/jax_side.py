@@ -27,25 +27,25 @@ def device_name() -> str:
     return f"{device.platform}: {device.device_kind}"
 
 
-def cost_flops(compiled) -> float | None:
-    """FLOPs of one call as XLA's cost analysis counts them (None where the backend has none)."""
+def _cost(compiled, key: str) -> float | None:
+    """One entry of XLA's cost analysis of a call (None where the backend has none)."""
     try:
         cost = compiled.cost_analysis()
     except Exception:  # noqa: BLE001  (backends without cost analysis)
         return None
     if isinstance(cost, list | tuple):
         cost = cost[0] if cost else {}
-    return float(cost["flops"]) if cost and "flops" in cost else None
+    return float(cost[key]) if cost and key in cost else None
+
+
+def cost_flops(compiled) -> float | None:
+    """FLOPs of one call as XLA's cost analysis counts them."""
+    return _cost(compiled, "flops")
 
 
 def cost_bytes(compiled) -> float | None:
-    try:
-        cost = compiled.cost_analysis()
-    except Exception:  # noqa: BLE001
-        return None
-    if isinstance(cost, list | tuple):
-        cost = cost[0] if cost else {}
-    return float(cost["bytes accessed"]) if cost and "bytes accessed" in cost else None
+    """Bytes read and written by one call as XLA's cost analysis counts them."""
+    return _cost(compiled, "bytes accessed")
 
 
 def make_train_step(model: UNet, optimizer: optax.GradientTransformation):
