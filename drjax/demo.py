@@ -131,7 +131,8 @@ def train_within(config, workdir, data_dir, *, seconds: float, plan: Plan, say) 
     per_step = iterator.seconds_per_step()
     first_step = iterator.times[1] - iterator.times[0] if len(iterator.times) > 1 else 0.0
     left = seconds - (time.perf_counter() - start) - first_step  # the resumed leg recompiles
-    fitted = plan.probe_steps + left / per_step if per_step > 0 else plan.min_steps
+    # 10 % slack: the step time drifts when the machine gets busier after the probe.
+    fitted = plan.probe_steps + 0.9 * left / per_step if per_step > 0 else plan.min_steps
     steps = int(min(plan.max_steps, max(plan.min_steps, fitted)))
     say(f"training: {per_step:.2f} s/step here, {steps} steps fit the budget")
     write_json(pathlib.Path(workdir) / "demo_plan.json", {
