@@ -116,7 +116,9 @@ class DepthRefiner(nn.Module):
 
         height, width = x.shape[1:3]
         multiple = 2 ** (len(self.features) - 1)
-        pad_h, pad_w = -height % multiple, -width % multiple
+        # Ceil-division form: jax.export can pad a symbolic size this way, not with `%`.
+        pad_h = multiple * -(-height // multiple) - height
+        pad_w = multiple * -(-width // multiple) - width
         x = jnp.pad(x, ((0, 0), (0, pad_h), (0, pad_w), (0, 0)), mode="edge")
         head = UNet(self.features, 2 if self.gate_residual else 1, self.normalization)(x)
         head = head[:, :height, :width]
