@@ -105,7 +105,7 @@ def test_every_config_builds_its_model(name):
     model = build_model(config.model)
     assert model.mode == ("additive" if name == "ablation_additive" else "multiplicative")
     if name == "synthetic":  # the demo's configuration: the measured best (see its docstring)
-        assert "backbone_valid" in model.extra_inputs and model.max_input_depth == 150.0
+        assert "backbone_valid" in model.extra_inputs and model.max_input_depth == 100.0
     if name in ("default", "synthetic_paper"):  # the paper's network
         assert model.extra_inputs == () and model.max_input_depth is None
         assert not model.gate_residual
