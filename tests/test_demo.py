@@ -2,6 +2,7 @@
 
 import json
 import re
+import pathlib
 
 import cv2
 import numpy as np
@@ -25,7 +26,10 @@ def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
     assert re.search(r"Change with DR \(relative\): Depth error \(m\) [+-]\d+\.\d %", printed)
 
     # The ablation row: the same refiner with its network output zeroed (the input clamp only).
-    clamp_row = next(line for line in printed.splitlines() if "clamp at 150 m only" in line)
+    from drjax import configuration
+
+    clamp = configuration.load_config(pathlib.Path(__file__).parents[1] / "configs" / "synthetic.py").model.max_input_depth
+    clamp_row = next(line for line in printed.splitlines() if f"clamp at {clamp:g} m only" in line)
     clamp_only = json.loads((out / "eval" / "clamp_only.json").read_text())
     assert f"{clamp_only['refined']['depth_error']:.3f}" == clamp_row.split("|")[2].strip()
     assert clamp_only["backbone"] == pytest.approx(
