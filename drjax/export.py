@@ -22,9 +22,7 @@ drjax at top level, so the function can be copied out and used on its own.
 from __future__ import annotations
 
 import json
-import os
 import pathlib
-import tempfile
 
 import numpy as np
 
@@ -82,14 +80,9 @@ def export_refiner(model, params, *, platforms=DEFAULT_PLATFORMS):
 
 
 def _write_atomic(path: pathlib.Path, data: bytes) -> None:
-    handle, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as f:
-            f.write(data)
-        os.replace(temp, path)
-    except BaseException:
-        pathlib.Path(temp).unlink(missing_ok=True)
-        raise
+    from drjax.data.formats import atomic_write_bytes
+
+    atomic_write_bytes(path, data)
 
 
 def export_checkpoint(checkpoint, out, *, platforms=DEFAULT_PLATFORMS) -> dict:

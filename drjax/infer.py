@@ -201,23 +201,12 @@ class PreparedPair:
 
 def read_disparity(path) -> np.ndarray:
     """A backbone disparity map (H, W) float32 px from .pfm, .npy or KITTI 16-bit .png."""
-    suffix = pathlib.Path(path).suffix.lower()
-    if suffix == ".pfm":
-        disparity = formats.read_pfm(path)
-    elif suffix == ".png":
-        disparity = formats.read_kitti_disparity(path)[0]
-    elif suffix == ".npy":
-        try:
-            disparity = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as err:
-            raise InputError(f"cannot read the .npy disparity: {err}", path) from None
-    else:
-        raise InputError("unknown disparity format (use .pfm, .npy or KITTI 16-bit .png)", path)
-    if disparity.ndim != 2:
-        raise InputError(f"disparity must be a single-channel (H, W) map, got {disparity.shape}", path)
-    if not np.isfinite(disparity).any() or not (disparity > 0).any():
+    from drjax.backbones.files import read_disparity_file
+
+    disparity = read_disparity_file(path)
+    if not (np.isfinite(disparity) & (disparity > 0)).any():
         raise InputError("disparity has no positive finite value", path)
-    return disparity.astype(np.float32)
+    return disparity
 
 
 def prepare_pair(files: PairFiles, camera: CameraInfo | None, *, backbone=None) -> PreparedPair:

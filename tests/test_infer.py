@@ -331,7 +331,7 @@ def test_disparity_files_in_every_format(tmp_path):
     for suffix in ("npy", "png", "pfm"):
         np.testing.assert_array_equal(infer.read_disparity(tmp_path / f"d.{suffix}"), disparity)
     (tmp_path / "d.tiff").write_bytes(b"II*")
-    with pytest.raises(ValueError, match="d.tiff: unknown disparity format"):
+    with pytest.raises(ValueError, match="d.tiff: unsupported disparity file type"):
         infer.read_disparity(tmp_path / "d.tiff")
     np.save(tmp_path / "zero.npy", np.zeros((2, 2), np.float32))
     with pytest.raises(ValueError, match="zero.npy: disparity has no positive finite value"):
