@@ -15,6 +15,8 @@ Measured (held-out 40 pairs 192x384 of a 200-pair synthetic set, per-image means
   valid + clamp 100 (this file)                6.276 (-18.1 %)  EPE 4.598  loss 0.4066
   valid + clamp 100 + loss_weighting=balanced  6.122 (-20.1 %)  EPE 36.7 (a few near-0 depths)
 In 400 steps the network adds little over the clamp; more steps per minute buy accuracy.
+`drjax demo` with this file on 2 idle cores (744 steps, 7.5 min, 17:26 UTC): depth 7.659 -> 6.253 m
+(-18.4 %), EPE 4.619 -> 4.596 px; clamp alone 6.235 m (-18.6 %).
 """
 
 import default

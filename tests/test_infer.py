@@ -18,7 +18,7 @@ from drjax.geometry import Calibration
 from drjax.models import DepthRefiner
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-MIDDLEBURY = pathlib.Path("/work/shared/data/middlebury-v2")
+from _paths import MIDDLEBURY_V2 as MIDDLEBURY  # noqa: E402
 FOCAL, BASELINE = 100.0, 0.5
 
 

@@ -15,7 +15,7 @@ from drjax.data import pipeline
 from drjax.data.prepare import assign_splits, prepare_dataset
 from drjax.errors import InputError
 
-MIDDLEBURY_V2 = pathlib.Path("/work/shared/data/middlebury-v2")
+from _paths import MIDDLEBURY_V2  # noqa: E402
 TINY = dict(
     num_examples=6, height=48, width=96, focal=120.0, backbone_options={"num_disparities": 16}
 )

@@ -11,7 +11,7 @@ from drjax.data.readers import open_reader
 from drjax.errors import ConfigError, InputError
 from drjax.geometry import Calibration
 
-MIDDLEBURY_V2 = pathlib.Path("/work/shared/data/middlebury-v2")
+from _paths import MIDDLEBURY_V2  # noqa: E402
 H, W = 6, 8
 
 
