@@ -33,6 +33,7 @@ def get_config() -> ml_collections.ConfigDict:
     config.model.normalization = "none"
     config.model.max_input_depth = config_dict.placeholder(float)  # metres; None = no clamp
     config.model.gate_residual = False
+    config.model.residual_activation = "linear"  # the paper; "expm1": U-Net outputs log(Z / Z_a)
 
     config.train = ml_collections.ConfigDict()
     config.train.steps = 20000

@@ -52,7 +52,12 @@ def _normalised(section) -> dict:
 
 def require_same_model(saved_config, config, *, where) -> None:
     """CheckpointError naming the differing keys if the two configs describe different models."""
-    saved, current = _normalised(saved_config.model), _normalised(config.model)
+    from drjax.models import MODEL_KEYS, DepthRefiner
+
+    # A key added to config.model after a checkpoint was written means its default value.
+    defaults = _normalised({k: getattr(DepthRefiner, k) for k in MODEL_KEYS})
+    saved = {**defaults, **_normalised(saved_config.model)}
+    current = {**defaults, **_normalised(config.model)}
     if saved != current:
         keys = sorted(k for k in set(saved) | set(current) if saved.get(k) != current.get(k))
         detail = ", ".join(f"model.{k}: saved {saved.get(k)!r} vs {current.get(k)!r}" for k in keys)

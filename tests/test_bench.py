@@ -55,6 +55,8 @@ def test_tiny_benchmark_json_has_contract_keys(tmp_path):
         assert len(train["times_s"]) == 2
         assert train["examples_per_s"] == pytest.approx(1 / train["median_s"])
         assert train["peak_rss_bytes"] > train["rss_before_setup_bytes"] > 0
+        # The step's own peak (counter reset after set-up): positive, within the lifetime peak.
+        assert 0 < train["steady_peak_rss_bytes"] <= train["peak_rss_bytes"]
         assert train["parameters"] == workload.unet_parameter_count((8, 16))
     assert loaded["train"]["drjax"]["compile_s"] > 0
     assert loaded["train"]["drjax"]["flops"] > 0
@@ -66,6 +68,19 @@ def test_tiny_benchmark_json_has_contract_keys(tmp_path):
     assert loaded["matmul_peak"]["gflops_per_s"]["drjax"] == pytest.approx(
         2 * 64**3 / loaded["matmul_peak"]["drjax"]["min_s"] / 1e9)
     assert "| train 1x16x32 | drjax |" in harness.format_table(loaded)
+
+
+def test_peak_rss_counter_resets_to_current_use():
+    from drjax.benchmarks import worker
+
+    block = bytearray(256 * 2**20)  # touched: 256 MiB resident
+    block[:: 4096] = b"x" * len(block[:: 4096])
+    del block
+    before = worker.peak_rss_since_reset_bytes()
+    assert before >= 256 * 2**20
+    assert worker.reset_peak_rss()
+    after = worker.peak_rss_since_reset_bytes()
+    assert after < before - 200 * 2**20
 
 
 def test_linear_fit_recovers_a_line():

@@ -83,3 +83,16 @@ def test_workdir_without_checkpoint_is_refused(tmp_path):
     checkpoints.write_config(tmp_path, config)
     with pytest.raises(CheckpointError, match="no complete checkpoint found"):
         checkpoints.load_for_inference(tmp_path)
+
+
+def test_model_key_added_later_reads_as_its_default_and_a_change_is_named():
+    config = load_config("configs/smoke.py")
+    older = config.to_dict()
+    del older["model"]["residual_activation"]  # written before the key existed
+    checkpoints.require_same_model(load_config("configs/smoke.py"), config, where="old")
+    from ml_collections import ConfigDict
+    checkpoints.require_same_model(ConfigDict(older), config, where="old")
+    changed = load_config("configs/smoke.py", ["--config.model.residual_activation=expm1"])
+    with pytest.raises(CheckpointError, match="old: .*model.residual_activation: saved 'linear' "
+                                              "vs 'expm1'"):
+        checkpoints.require_same_model(ConfigDict(older), changed, where="old")

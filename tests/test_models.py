@@ -74,6 +74,29 @@ def test_clamp_limits_backbone_depth_and_gate_bounds_residual():
     assert float(far.max()) == pytest.approx(700.0, rel=1e-5)
 
 
+def test_log_ratio_output_is_identity_at_init_positive_and_equivariant():
+    inputs = _scene()
+    model = build_model({"features": (4, 8), "residual_activation": "expm1"})
+    out = jax.jit(model.apply)(jax.jit(model.init)(KEY, **inputs), **inputs)
+    np.testing.assert_array_equal(out["depth"], out["depth_backbone"])
+    # A head bias that makes a linear head give f < -1 (negative depth) somewhere.
+    params = _perturbed_params(model, inputs)
+    params["UNet_0"]["residual_head"]["bias"] = np.full((1,), -3.0, np.float32)
+    linear = build_model({"features": (4, 8)})
+    f_linear = jax.jit(linear.apply)({"params": params}, **inputs)["residual"]
+    assert float(f_linear.min()) < -1.0
+    out = jax.jit(model.apply)({"params": params}, **inputs)
+    assert float(out["depth"].min()) > 0.0 and bool(jnp.isfinite(out["depth"]).all())
+    # Z = Z_a (1 + f) with f = exp(g) - 1, g the same network output squashed to |g| <= 5.
+    from drjax.models.refiner import MAX_LOG_RATIO
+    expected = jnp.expm1(MAX_LOG_RATIO * jnp.tanh(f_linear / MAX_LOG_RATIO))
+    np.testing.assert_allclose(out["residual"], expected, rtol=1e-5, atol=1e-6)
+    ratio = out["depth"] / out["depth_backbone"]
+    assert float(ratio.max()) <= np.exp(MAX_LOG_RATIO) * 1.0001
+    scaled = jax.jit(model.apply)({"params": params}, **dict(inputs, baseline=inputs["baseline"] * 3))
+    np.testing.assert_allclose(scaled["depth"], 3 * out["depth"], rtol=2e-5)
+
+
 def test_backbone_valid_input_is_used():
     model = build_model({"features": (4, 8), "extra_inputs": ("backbone_valid",)})
     inputs = _scene()
@@ -89,6 +112,8 @@ def test_backbone_valid_input_is_used():
     ({"mode": "exponential"}, "config.model.mode must be one of"),
     ({"max_input_depth": -1.0}, "max_input_depth must be > 0"),
     ({"normalization": "batch"}, "normalization must be one of"),
+    ({"residual_activation": "softplus"}, "residual_activation must be one of"),
+    ({"residual_activation": "expm1", "mode": "additive"}, "needs config.model.mode='multiplicative'"),
 ])
 def test_build_model_rejects_bad_config(config, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):

@@ -113,6 +113,7 @@ def summarise(framework: str, workload: wl.Workload, info: dict, times: list[flo
         "compile_s": info.get("compile_s"), "first_call_s": info.get("first_call_s"),
         "import_s": info.get("import_s"), "parameters": info.get("parameters"),
         "peak_rss_bytes": stats["peak_rss_bytes"],
+        "steady_peak_rss_bytes": stats.get("steady_peak_rss_bytes"),
         "rss_before_setup_bytes": info.get("rss_before_setup_bytes"),
         "device_peak_bytes": stats.get("device_peak_bytes"),
         "flops": info.get("flops"), "bytes_accessed": info.get("bytes_accessed"),
@@ -238,7 +239,7 @@ def _num(value, fmt=".3f") -> str:
 def format_table(result: dict) -> str:
     """A Markdown table of the headline numbers (what `drjax bench` prints)."""
     rows = ["| workload | framework | median s | examples/s | MP/s | compile s | first call s "
-            "| peak RSS MiB | GFLOP/s | % of matmul peak |", "|" + "---|" * 10]
+            "| peak RSS MiB | step peak RSS MiB | GFLOP/s | % of matmul peak |", "|" + "---|" * 11]
     points = {(p["workload"], p["framework"]): p for p in result["roofline"]["points"]}
     for key in ("train", "infer", "refiner_infer"):
         section = result[key]
@@ -252,7 +253,8 @@ def format_table(result: dict) -> str:
                 f"| {key} {shape} | {framework} | {m['median_s']:.3f} | "
                 f"{m['examples_per_s']:.2f} | {m['megapixels_per_s']:.3f} | "
                 f"{_num(m['compile_s'], '.1f')} | {_num(m['first_call_s'], '.2f')} | "
-                f"{_mb(m['peak_rss_bytes'])} | {_num(p.get('gflops_per_s'), '.0f')} | "
+                f"{_mb(m['peak_rss_bytes'])} | {_mb(m.get('steady_peak_rss_bytes'))} | "
+                f"{_num(p.get('gflops_per_s'), '.0f')} | "
                 f"{_num(p.get('fraction_of_peak') and 100 * p['fraction_of_peak'], '.0f')} |")
     lines = ["\n".join(rows), ""]
     lines.append(f"speedup_train (PyTorch / drjax) = {_num(result['speedup_train'])}")

@@ -21,6 +21,28 @@ def peak_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux reports KiB
 
 
+def reset_peak_rss() -> bool:
+    """Restarts the kernel's peak-RSS counter (VmHWM) at the current RSS; False if not Linux."""
+    try:
+        with open("/proc/self/clear_refs", "w") as clear_refs:
+            clear_refs.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def peak_rss_since_reset_bytes() -> int | None:
+    """VmHWM: the peak RSS since the last `reset_peak_rss` (or since start), None if unknown."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
 def current_rss_bytes() -> int:
     with open("/proc/self/statm") as statm:
         pages = int(statm.read().split()[1])
@@ -64,6 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     side = side_class(workload)
     rss_before_setup = current_rss_bytes()
     side.setup()
+    # From here on the peak covers only the timed calls: what one step needs once compiled and
+    # warmed up, without compilation (drjax) or primitive creation (PyTorch).
+    steady_peak_known = reset_peak_rss()
     send({"event": "ready", "import_s": import_s, "rss_before_setup_bytes": rss_before_setup,
           **side.info})
     for line in sys.stdin:
@@ -74,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
             send({"event": "times", "times": side.run(int(command[1]))})
         elif command[0] == "stats":
             send({"event": "stats", "peak_rss_bytes": peak_rss_bytes(),
+                  "steady_peak_rss_bytes":
+                      peak_rss_since_reset_bytes() if steady_peak_known else None,
                   "device_peak_bytes": side.device_peak_bytes()})
         elif command[0] == "quit":
             break

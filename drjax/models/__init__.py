@@ -6,12 +6,12 @@ from collections.abc import Mapping
 
 from drjax.errors import ConfigError
 from drjax.losses import REFINEMENT_MODES
-from drjax.models.refiner import EXTRA_INPUTS, DepthRefiner
+from drjax.models.refiner import EXTRA_INPUTS, RESIDUAL_ACTIVATIONS, DepthRefiner
 from drjax.models.unet import NORMALIZATIONS, UNet
 
 MODEL_KEYS = (
     "features", "mode", "extra_inputs", "disparity_scale", "normalization",
-    "max_input_depth", "gate_residual",
+    "max_input_depth", "gate_residual", "residual_activation",
 )
 
 
@@ -42,6 +42,13 @@ def build_model(model_config: Mapping) -> DepthRefiner:
     max_input_depth = values.get("max_input_depth")
     if max_input_depth is not None and not float(max_input_depth) > 0:
         raise ConfigError(f"config.model.max_input_depth must be > 0 or None, got {max_input_depth}")
+    activation = values.get("residual_activation", "linear")
+    if activation not in RESIDUAL_ACTIVATIONS:
+        raise ConfigError(f"config.model.residual_activation must be one of "
+                          f"{RESIDUAL_ACTIVATIONS}, got {activation!r}")
+    if activation == "expm1" and mode != "multiplicative":
+        raise ConfigError("config.model.residual_activation='expm1' needs "
+                          "config.model.mode='multiplicative' (f is a ratio)")
     return DepthRefiner(
         features=features,
         mode=mode,
@@ -50,6 +57,7 @@ def build_model(model_config: Mapping) -> DepthRefiner:
         normalization=normalization,
         max_input_depth=None if max_input_depth is None else float(max_input_depth),
         gate_residual=bool(values.get("gate_residual", False)),
+        residual_activation=activation,
     )
 
 

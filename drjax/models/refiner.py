@@ -19,6 +19,11 @@ Extensions beyond the paper (all off by default, so the defaults are the paper's
   is in metres and so trades exact calibration-equivariance for that gain (None = off).
 - `gate_residual`: a second output channel g and residual = f * sigmoid(g), so the network can
   learn to switch its correction off where the backbone is right.
+- `residual_activation="expm1"`: the U-Net predicts the log ratio g = log(Z / Z_a) and
+  f = exp(g) - 1, so Z = Z_a + f Z_a is still the paper's rule, trained with the paper's loss. Why:
+  the backbone's worst pixels are fattened foreground edges where Z / Z_a reaches 10 and more;
+  there g is a difference of two nearby log depths (an input channel), which convolutions
+  produce easily, while f itself would have to be an exponential of it. Depth also stays > 0.
 """
 
 from __future__ import annotations
@@ -33,6 +38,9 @@ from drjax import geometry, losses, warp
 from drjax.models.unet import UNet
 
 EXTRA_INPUTS = ("disparity", "warp_valid", "photometric_error", "backbone_valid")
+RESIDUAL_ACTIVATIONS = ("linear", "expm1")
+# |log(Z / Z_a)| at most this (a factor of ~150): exp stays finite whatever the network outputs.
+MAX_LOG_RATIO = 5.0
 
 
 def _per_image_mean(values: jax.Array, valid: jax.Array) -> jax.Array:
@@ -50,6 +58,8 @@ class DepthRefiner(nn.Module):
       normalization: U-Net normalisation ("none", "group", "layer").
       max_input_depth: metres at which Z_a is clamped before refinement; None = no clamp.
       gate_residual: multiply the residual by a learned per-pixel gate in (0, 1).
+      residual_activation: "linear" (paper: the U-Net outputs f) or "expm1" (it outputs
+        log(Z / Z_a), f = exp(.) - 1; multiplicative mode only).
     """
 
     features: Sequence[int] = (32, 64, 128, 256)
@@ -59,6 +69,7 @@ class DepthRefiner(nn.Module):
     normalization: str = "none"
     max_input_depth: float | None = None
     gate_residual: bool = False
+    residual_activation: str = "linear"
 
     @nn.compact
     def __call__(
@@ -82,6 +93,11 @@ class DepthRefiner(nn.Module):
           dict with "depth" (B, H, W) refined depth in metres, "residual" (B, H, W) the network
           output f, "depth_backbone" (B, H, W) Z_a in metres.
         """
+        if self.residual_activation not in RESIDUAL_ACTIVATIONS:
+            raise ValueError(f"residual_activation must be one of {RESIDUAL_ACTIVATIONS}, got "
+                             f"{self.residual_activation!r}")
+        if self.residual_activation == "expm1" and self.mode != "multiplicative":
+            raise ValueError("residual_activation='expm1' needs mode='multiplicative'")
         unknown = set(self.extra_inputs) - set(EXTRA_INPUTS)
         if unknown:
             raise ValueError(f"unknown extra_inputs {sorted(unknown)}; choose from {EXTRA_INPUTS}")
@@ -126,6 +142,8 @@ class DepthRefiner(nn.Module):
         if self.gate_residual:
             # Zero-initialised head: gate 0.5 times residual 0, still the identity at init.
             out = out * nn.sigmoid(head[..., 1])
+        if self.residual_activation == "expm1":
+            out = jnp.expm1(MAX_LOG_RATIO * jnp.tanh(out / MAX_LOG_RATIO))
 
         if self.mode == "additive":
             # Metres, in units of the image's typical depth, so calibration scales it too.
