@@ -45,6 +45,21 @@ def test_quadratic_empty_bins_are_null_and_skipped(tmp_path):
         analysis.quadratic_analysis(depth_gt, backbone, backbone, max_depth=10.0, min_count=60)
 
 
+def test_configs_are_found_in_a_checkout_and_in_a_wheel_install(tmp_path):
+    from drjax.experiments import _common
+
+    assert (_common.CONFIG_DIR / "synthetic.py").is_file()  # this checkout
+    # A wheel: the package in site-packages, configs/ as data files under the prefix.
+    module = tmp_path / "lib" / "site-packages" / "drjax" / "experiments" / "_common.py"
+    module.parent.mkdir(parents=True)
+    module.touch()
+    found = _common.find_config_dir(module, prefix=str(tmp_path))
+    assert found == tmp_path / "share" / "drjax" / "configs"
+    # A checkout: configs/ beside the package wins.
+    (tmp_path / "lib" / "site-packages" / "configs").mkdir()
+    assert _common.find_config_dir(module, prefix=str(tmp_path)).parent == module.parents[2]
+
+
 def test_pixel_pool_and_shading_rows():
     depth = np.full((8, 12), 30.0, np.float32)
     depth[:, 6:] = 60.0

@@ -11,13 +11,26 @@ import contextlib
 import json
 import os
 import pathlib
+import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 from drjax.errors import ConfigError, InputError
 
-CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "configs"
+
+
+def find_config_dir(module_file: str | os.PathLike = __file__, prefix: str = sys.prefix
+                    ) -> pathlib.Path:
+    """configs/ beside the drjax package (a checkout or an editable install), else the copy a
+    wheel installs as data files under <prefix>/share/drjax/configs."""
+    beside = pathlib.Path(module_file).resolve().parents[2] / "configs"
+    if beside.is_dir():
+        return beside
+    return pathlib.Path(prefix) / "share" / "drjax" / "configs"
+
+
+CONFIG_DIR = find_config_dir()
 DEFAULT_CONFIG = "synthetic"
 PREPARED_MARKER = "drjax_prepared.json"
 
