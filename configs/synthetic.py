@@ -14,7 +14,9 @@ Measured (held-out 40 pairs 192x384 of a 200-pair synthetic set, per-image means
   ... + gate_residual                          6.386 (-16.6 %)  EPE 4.899 (worse)
   valid + clamp 100 (this file)                6.276 (-18.1 %)  EPE 4.598  loss 0.4066
   valid + clamp 100 + loss_weighting=balanced  6.122 (-20.1 %)  EPE 36.7 (a few near-0 depths)
-In 400 steps the network adds little over the clamp; more steps per minute buy accuracy.
+In 400 steps the network adds little over the clamp, and longer runs, full-image crops, 5x the
+data and residual_activation="expm1" do not change that (docs/RELATIVE_LOSS.md: the relative loss
+here is 80 % gross SGBM outliers that the inputs do not single out).
 `drjax demo` with this file on 2 idle cores (744 steps, 7.5 min, 17:26 UTC): depth 7.659 -> 6.253 m
 (-18.4 %), EPE 4.619 -> 4.596 px; clamp alone 6.235 m (-18.6 %).
 """
