@@ -219,7 +219,8 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         f"Hardware: {ctx['hardware']}. First run into this folder started "
         f"{ctx['started']:%Y-%m-%d %H:%M} UTC; this text was written from drjax commit "
         f"{ctx['revision']}. "
-        "The machine was shared with other jobs, so times are upper bounds.", "",
+        "Times are wall-clock seconds on that machine; other jobs beside it make them longer.",
+        "",
         "## Setup", "",
         f"- Data: {_describe_data(data)}, backbone {label}; split as `drjax prepare` wrote it: "
         + ", ".join(f"{n} {name}" for name, n in ctx["splits"].items()) + " pairs.",
