@@ -19,7 +19,6 @@ from typing import Any
 from drjax.errors import ConfigError, InputError
 
 
-
 def find_config_dir(module_file: str | os.PathLike = __file__, prefix: str = sys.prefix
                     ) -> pathlib.Path:
     """configs/ beside the drjax package (a checkout or an editable install), else the copy a

@@ -24,6 +24,7 @@ Extensions beyond the paper (all off by default, so the defaults are the paper's
   the backbone's worst pixels are fattened foreground edges where Z / Z_a reaches 10 and more;
   there g is a difference of two nearby log depths (an input channel), which convolutions
   produce easily, while f itself would have to be an exponential of it. Depth also stays > 0.
+  On synthetic + SGBM at CPU budgets it measured no better than "linear" (docs/RELATIVE_LOSS.md).
 """
 
 from __future__ import annotations
