@@ -11,6 +11,7 @@ from ml_collections import config_dict
 def get_config() -> ml_collections.ConfigDict:
     config = ml_collections.ConfigDict()
     config.seed = 0
+    config.task = "refiner"  # what is trained: "refiner" (the DR network) or "backbone"
 
     config.data = ml_collections.ConfigDict()
     config.data.dir = ""  # a prepared data set (`drjax prepare`); "" = prepare one (see auto_prepare)

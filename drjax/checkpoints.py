@@ -52,10 +52,14 @@ def _normalised(section) -> dict:
 
 def require_same_model(saved_config, config, *, where) -> None:
     """CheckpointError naming the differing keys if the two configs describe different models."""
-    from drjax.models import MODEL_KEYS, DepthRefiner
+    from drjax import tasks
 
+    saved_task, task = tasks.task_name(saved_config), tasks.task_name(config)
+    if saved_task != task:
+        raise CheckpointError(f"{where}: holds a checkpoint of task {saved_task!r}, not "
+                              f"{task!r}; use another workdir or the saved config")
     # A key added to config.model after a checkpoint was written means its default value.
-    defaults = _normalised({k: getattr(DepthRefiner, k) for k in MODEL_KEYS})
+    defaults = _normalised(tasks.get_task(config).model_defaults())
     saved = {**defaults, **_normalised(saved_config.model)}
     current = {**defaults, **_normalised(config.model)}
     if saved != current:
@@ -141,7 +145,7 @@ def restore_params(workdir, *, sharding=None, config=None):
 
 def load_for_inference(workdir):
     """(model, params, config) from the latest checkpoint in `workdir`, on the local devices."""
-    from drjax.models import build_model
+    from drjax.train import build_model
 
     params, config = restore_params(workdir)
-    return build_model(config.model), params, config
+    return build_model(config), params, config

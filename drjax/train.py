@@ -1,7 +1,10 @@
-"""Training the DR network: a pure, jitted, sharded train step and the loop around it.
+"""The one trainer: a pure, jitted, sharded train step and the loop around it, for every task.
 
-`train_step(state, batch) -> (state, metrics)` is one pure function; `make_train_step` binds the
-model and optimiser and jits it over a Mesh(("data",)) with the state donated. The loop
+What is trained comes from `config.task` (drjax.tasks): the DR refiner ("refiner", the default)
+or the learned stereo backbone ("backbone"); a task supplies the model, its loss and its held-out
+scores, and everything here is shared. `train_step(state, batch) -> (state, metrics)` is one pure
+function; `make_train_step` binds the model, optimiser and objective and jits it over a
+Mesh(("data",)) with the state donated. The loop
 (`train_and_evaluate`) adds the input pipeline, Orbax checkpoints that resume exactly (state, rng
 and input position), metrics files, a progress bar and the held-out evaluation at the end.
 """
@@ -22,10 +25,9 @@ import numpy as np
 import optax
 from ml_collections import ConfigDict
 
-from drjax import checkpoints, distributed, train_metrics
-from drjax.errors import ConfigError, DrjaxError, InputError
+from drjax import checkpoints, distributed, tasks
+from drjax.errors import DrjaxError, InputError
 from drjax.metrics_writer import JSONL_NAME, MetricsWriter
-from drjax.models import build_model
 from drjax.optim import learning_rate_schedule, make_optimizer
 
 FINAL_METRICS_NAME = "final_metrics.json"
@@ -44,46 +46,43 @@ class TrainState(flax.struct.PyTreeNode):
     rng: jax.Array  # raw uint32 key data, so Orbax stores it as a plain array
 
 
+def build_model(config):
+    """The model `config` trains (its task's model from config.model)."""
+    return tasks.get_task(config).build_model(config.model)
+
+
 def example_batch(config, batch_size: int = 1) -> dict:
-    """Zeros shaped like a training batch (for init and shape inference)."""
-    height, width = (int(v) for v in config.data.crop_size)
-    image = np.zeros((batch_size, height, width, 3), np.float32)
-    plane = np.zeros((batch_size, height, width), np.float32)
-    scalar = np.ones((batch_size,), np.float32)
-    batch = {key: plane for key in train_metrics.BATCH_KEYS}
-    batch.update(left=image, right=image, focal=scalar, baseline=scalar, doffs=0 * scalar,
-                 max_disparity=scalar)
-    return batch
+    """Zeros shaped like a training batch of `config`'s task (for init and shape inference)."""
+    return tasks.get_task(config).example_batch(config.data.crop_size, batch_size)
 
 
-def init_train_state(model, optimizer, *, seed: int, batch) -> TrainState:
+def init_train_state(model, optimizer, *, seed: int, batch, task: str = tasks.DEFAULT_TASK
+                     ) -> TrainState:
     """A fresh TrainState (pure): params from `seed`, zero optimiser moments, step 0."""
     # "rbg" keys (XLA's RngBitGenerator): deterministic for a given program and several times
     # faster to compile on CPU than threefry, which dominated start-up of small runs.
     init_key, state_key = jax.random.split(jax.random.key(seed, impl=PRNG_IMPL))
-    params = model.init(init_key, **train_metrics.model_inputs(batch))["params"]
+    params = tasks.get_task({"task": task}).init_params(model, init_key, batch)
     return TrainState(
         step=jnp.zeros((), jnp.int32), params=params, opt_state=optimizer.init(params),
         rng=jax.random.key_data(state_key),
     )
 
 
-def train_step(state: TrainState, batch, *, model, optimizer, max_depth: float,
-               loss_weighting: str = "none"):
+def train_step(state: TrainState, batch, *, model, optimizer, objective):
     """One optimiser step on `batch` (arrays (B, H, W[, 3]) as make_train_iterator yields them).
 
+    `objective(model, params, batch, rng) -> (loss, scores)` is the task's loss (e.g.
+    drjax.tasks.refiner.Objective); rng is this step's key (dropout, augmentation).
+
     Returns:
-      (new state, metrics) with metrics "loss", "depth_error" (m), "epe" (px) of the refined
-      output on this batch, plus "grad_norm" and "learning_rate".
+      (new state, metrics): the objective's scores on this batch (refiner: "loss",
+      "depth_error" (m), "epe" (px)), plus "grad_norm".
     """
     step_rng = jax.random.fold_in(jax.random.wrap_key_data(state.rng, impl=PRNG_IMPL), state.step)
 
     def loss_fn(params):
-        outputs = model.apply({"params": params}, **train_metrics.model_inputs(batch),
-                              rngs={"dropout": step_rng})
-        scores = train_metrics.score(outputs, batch, mode=model.mode, max_depth=max_depth,
-                                     loss_weighting=loss_weighting)
-        return scores["loss"], scores
+        return objective(model, params, batch, step_rng)
 
     grads, scores = jax.grad(loss_fn, has_aux=True)(state.params)
     updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
@@ -92,12 +91,10 @@ def train_step(state: TrainState, batch, *, model, optimizer, max_depth: float,
     return new_state, dict(scores, grad_norm=optax.tree.norm(grads))
 
 
-def make_train_step(model, optimizer, *, max_depth: float, mesh, state_sharding,
-                    loss_weighting: str = "none"):
+def make_train_step(model, optimizer, *, objective, mesh, state_sharding):
     """`train_step` jitted over `mesh`: batch split on "data", state as `state_sharding`
     (replicated), the input state donated."""
-    step = functools.partial(train_step, model=model, optimizer=optimizer, max_depth=max_depth,
-                             loss_weighting=loss_weighting)
+    step = functools.partial(train_step, model=model, optimizer=optimizer, objective=objective)
     return jax.jit(
         step,
         in_shardings=(state_sharding, distributed.data_sharding(mesh)),
@@ -110,48 +107,42 @@ def compiled_train_step(config, mesh):
     """(jitted train step, its optimiser) for `config` on `mesh`, shared by every run in this
     process with the same model and optimiser settings."""
     optimizer_settings = json.dumps({k: config.train[k] for k in OPTIMIZER_KEYS})
-    weighting = str(config.train.get("loss_weighting", "none"))
-    if weighting not in train_metrics.LOSS_WEIGHTINGS:
-        raise ConfigError(f"config.train.loss_weighting must be one of "
-                          f"{tuple(train_metrics.LOSS_WEIGHTINGS)}, got {weighting!r}")
-    if weighting != "none" and config.model.mode != "multiplicative":
-        raise ConfigError(f"config.train.loss_weighting={weighting!r} needs "
-                          "model.mode='multiplicative'")
-    return _cached_train_step(build_model(config.model), optimizer_settings,
-                              float(config.train.max_depth), mesh, weighting)
+    objective = tasks.get_task(config).make_objective(config)
+    return _cached_train_step(build_model(config), optimizer_settings, objective, mesh)
 
 
 @functools.lru_cache(maxsize=8)
-def _cached_train_step(model, optimizer_settings: str, max_depth: float, mesh, weighting: str):
-    """One jitted step per (model, optimiser settings, mesh): k-fold runs and repeated runs in
-    one process reuse the compiled program instead of compiling it again."""
+def _cached_train_step(model, optimizer_settings: str, objective, mesh):
+    """One jitted step per (model, optimiser settings, objective, mesh): k-fold runs and
+    repeated runs in one process reuse the compiled program instead of compiling it again."""
     optimizer = make_optimizer(ConfigDict(json.loads(optimizer_settings)))
-    step = make_train_step(model, optimizer, max_depth=max_depth, mesh=mesh,
-                           state_sharding=distributed.replicated_sharding(mesh),
-                           loss_weighting=weighting)
+    step = make_train_step(model, optimizer, objective=objective, mesh=mesh,
+                           state_sharding=distributed.replicated_sharding(mesh))
     return step, optimizer
 
 
 def abstract_train_state(config, *, sharding):
     """ShapeDtypeStructs of `config`'s TrainState, each placed by `sharding` (for restores)."""
-    model, optimizer = build_model(config.model), make_optimizer(config.train)
-    init = functools.partial(init_train_state, model, optimizer, seed=0, batch=example_batch(config))
+    model, optimizer = build_model(config), make_optimizer(config.train)
+    init = functools.partial(init_train_state, model, optimizer, seed=0,
+                             batch=example_batch(config), task=tasks.task_name(config))
     shapes = jax.eval_shape(init)
     return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), shapes)
 
 
 def create_sharded_state(model, optimizer, config, mesh) -> TrainState:
     """Init through eval_shape, then jit(init, out_shardings=replicated) on the mesh."""
-    init = _cached_init(model, optimizer, tuple(int(v) for v in config.data.crop_size), mesh)
+    init = _cached_init(model, optimizer, tuple(int(v) for v in config.data.crop_size), mesh,
+                        tasks.task_name(config))
     return init(np.int32(config.seed))
 
 
 @functools.lru_cache(maxsize=8)
-def _cached_init(model, optimizer, crop_size, mesh):
-    batch = example_batch(ConfigDict({"data": {"crop_size": crop_size}}))
+def _cached_init(model, optimizer, crop_size, mesh, task):
+    batch = tasks.get_task({"task": task}).example_batch(crop_size)
 
     def init(seed):
-        return init_train_state(model, optimizer, seed=seed, batch=batch)
+        return init_train_state(model, optimizer, seed=seed, batch=batch, task=task)
 
     shapes = jax.eval_shape(init, np.int32(0))
     shardings = jax.tree.map(lambda _: distributed.replicated_sharding(mesh), shapes)
@@ -177,9 +168,7 @@ def _truncate_metrics_log(workdir: pathlib.Path, last_step: int) -> None:
 
 
 def _require_batch_keys(batch, config, data_dir) -> None:
-    needed = set(train_metrics.BATCH_KEYS) - {"backbone_valid"}
-    if "backbone_valid" in tuple(config.model.extra_inputs):
-        needed.add("backbone_valid")
+    needed = tasks.get_task(config).required_batch_keys(config)
     missing = sorted(needed - set(batch))
     if missing:
         raise InputError(f"data set lacks features {missing} that config needs", data_dir)
@@ -206,7 +195,8 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
       the last training step's "train/..." metrics.
     """
     workdir = pathlib.Path(workdir)
-    model = build_model(config.model)
+    task = tasks.get_task(config)
+    model = build_model(config)
     if config.train.init_from:  # refuse a mismatched pretrained model before any work
         checkpoints.require_same_model(checkpoints.read_config(config.train.init_from), config,
                                        where=str(config.train.init_from))
@@ -264,10 +254,8 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
 
             eval_examples = functools.partial(pipeline.iterate_examples, data_dir,
                                               split=config.eval.split)
-        heldout = train_metrics.evaluate_heldout(
-            model, _host_params(state.params), eval_examples(),
-            max_depth=float(config.train.max_depth), max_examples=int(config.eval.max_examples),
-        )
+        heldout = task.evaluate_heldout(model, _host_params(state.params), eval_examples(),
+                                        config)
         result.update({f"heldout/{k}": v for k, v in heldout.items()})
     result["step"] = int(jax.device_get(state.step.addressable_data(0)))
     if is_chief:
@@ -322,7 +310,7 @@ def _run_steps(state, step_fn, iterator, checkpointer, config, *, workdir, data_
             if step == start + 1:
                 _require_batch_keys(local, config, data_dir)
             batch = distributed.global_batch(
-                {k: local[k] for k in train_metrics.BATCH_KEYS if k in local}, mesh)
+                {k: local[k] for k in tasks.get_task(config).BATCH_KEYS if k in local}, mesh)
             state, metrics = step_fn(state, batch)
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
             if not np.isfinite(metrics["loss"]):
@@ -343,7 +331,8 @@ def _run_steps(state, step_fn, iterator, checkpointer, config, *, workdir, data_
 
 
 __all__ = [
-    "FINAL_METRICS_NAME", "TrainState", "abstract_train_state", "compiled_train_step",
+    "FINAL_METRICS_NAME", "TrainState", "abstract_train_state", "build_model",
+    "compiled_train_step",
     "create_sharded_state",
     "example_batch", "init_train_state", "learning_rate_schedule", "make_train_step",
     "train_and_evaluate", "train_step", "DrjaxError",

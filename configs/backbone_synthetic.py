@@ -1,0 +1,44 @@
+"""The learned stereo backbone (DrStereo) on the synthetic world: the weights drjax ships.
+
+`drjax train --config configs/backbone_synthetic.py --workdir DIR` renders its own training set
+(seed 1, so none of its scenes is in the demo's seed-0 data set), trains with smooth L1 on
+disparity plus the cross-entropy term and photometric augmentation, checkpoints every 250 steps
+and resumes from the latest checkpoint when started again. `drjax backbone-package DIR` turns
+the finished run into the shipped weights (drjax/backbones/weights/).
+"""
+
+import default
+
+
+def get_config():
+    config = default.get_config()
+    config.task = "backbone"
+    config.seed = 1
+    config.data.crop_size = (128, 256)
+    config.data.auto_prepare.num_examples = 1000
+    config.data.auto_prepare.height = 192
+    config.data.auto_prepare.width = 384
+    config.data.auto_prepare.backbone = "sgbm"  # scored beside the network, not trained on
+
+    config.model = default.ml_collections.ConfigDict()
+    config.model.max_disparity = 192  # pixels, a multiple of 4
+    config.model.feature_widths = (24, 48)
+    config.model.hourglass_widths = (48, 64, 96, 128)
+    config.model.refine = True
+    config.model.refine_width = 16
+
+    config.train.steps = 6000
+    config.train.batch_size = 4
+    config.train.learning_rate = 1e-3
+    config.train.warmup_steps = 200
+    config.train.end_learning_rate_factor = 0.02
+    config.train.weight_decay = 1e-5
+    config.train.grad_clip_norm = 5.0
+    config.train.log_every = 25
+    config.train.checkpoint_every = 250
+    config.train.keep_checkpoints = 2
+    config.train.backbone_loss = "disparity"  # "depth": smooth L1 on Z = f b / d (one-step)
+    config.train.cross_entropy_weight = 0.1
+    config.train.augment_strength = 1.0
+    config.eval.max_examples = 40
+    return config

@@ -1,0 +1,131 @@
+"""What trains the learned backbone: its losses and its photometric augmentation (all pure).
+
+Two regimes (the paper's Table 3):
+- "disparity": smooth L1 on disparity (px), the two-step regime a refiner is trained on top of.
+- "depth": smooth L1 on depth Z = f b / (d + doffs) (metres), the one-step, Pseudo-LiDAR++-style
+  regime that optimises depth directly.
+Both add a cross-entropy term on the 1/4-resolution disparity distribution against a "two-hot"
+label (the true disparity split between its two neighbouring bins), which keeps soft-argmin from
+collapsing to one disparity.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax.typing import ArrayLike
+
+from drjax import losses
+
+LOSS_TYPES = ("disparity", "depth")
+
+
+def smooth_l1(error: ArrayLike, beta: float = 1.0) -> jax.Array:
+    """Huber-style smooth L1 of `error` (elementwise): quadratic below `beta`, linear above."""
+    magnitude = jnp.abs(jnp.asarray(error))
+    return jnp.where(magnitude < beta, 0.5 * magnitude**2 / beta, magnitude - 0.5 * beta)
+
+
+def two_hot_cross_entropy(logits: ArrayLike, target_bins: ArrayLike, valid: ArrayLike) -> jax.Array:
+    """Mean cross-entropy of softmax(logits) against a two-hot label at fractional bin `target`.
+
+    Args:
+      logits: (..., h, w, D) unnormalised log-probabilities over D disparity bins.
+      target_bins: (..., h, w) the true disparity in bins (fractional, >= 0).
+      valid: (..., h, w) pixels scored; those with target outside [0, D - 1] are dropped.
+    """
+    logits = jnp.asarray(logits)
+    bins = logits.shape[-1]
+    target = jnp.asarray(target_bins)
+    usable = jnp.asarray(valid).astype(bool) & (target >= 0) & (target <= bins - 1)
+    target = jnp.clip(target, 0.0, bins - 1.0)
+    low = jnp.clip(jnp.floor(target), 0, bins - 2).astype(jnp.int32)
+    upper_weight = target - low
+    log_p = jax.nn.log_softmax(logits, axis=-1)
+    log_low = jnp.take_along_axis(log_p, low[..., None], axis=-1)[..., 0]
+    log_high = jnp.take_along_axis(log_p, (low + 1)[..., None], axis=-1)[..., 0]
+    nll = -((1.0 - upper_weight) * log_low + upper_weight * log_high)
+    return losses.masked_mean(nll, usable)
+
+
+def coarse_target(disparity_gt: ArrayLike, valid: ArrayLike, factor: int, shape) -> tuple:
+    """(disparity in coarse bins, validity) at 1/`factor`: the sample nearest each coarse
+    pixel's centre, cropped or zero-padded to `shape` (h, w)."""
+    offset = factor // 2
+    disparity = jnp.asarray(disparity_gt)[..., offset::factor, offset::factor] / factor
+    valid = jnp.asarray(valid)[..., offset::factor, offset::factor]
+    height, width = shape
+    pad = [(0, 0)] * (disparity.ndim - 2) + [(0, height - disparity.shape[-2]),
+                                              (0, width - disparity.shape[-1])]
+    return jnp.pad(disparity, pad), jnp.pad(valid, pad)
+
+
+def stereo_loss(outputs, batch, mask, *, loss_type: str = "disparity", ce_weight: float = 0.1,
+                downsample: int = 4) -> jax.Array:
+    """The backbone's training loss on a batch (B, H, W).
+
+    Args:
+      outputs: DrStereo outputs: "disparity" (B, H, W) px, "cost_logits" (B, h, w, D).
+      batch: "disparity_gt" (B, H, W) px, "depth_gt" (B, H, W) m, "focal" (B,) px,
+        "baseline" (B,) m, "doffs" (B,) px.
+      mask: (B, H, W) pixels scored.
+      loss_type: "disparity" (smooth L1 in px) or "depth" (smooth L1 in metres on f b / d).
+      ce_weight: weight of the two-hot cross-entropy at 1/`downsample`.
+    """
+    if loss_type not in LOSS_TYPES:
+        raise ValueError(f"loss_type must be one of {LOSS_TYPES}, got {loss_type!r}")
+    disparity = outputs["disparity"]
+    if loss_type == "disparity":
+        main = losses.masked_mean(smooth_l1(disparity - batch["disparity_gt"]), mask)
+    else:
+        per_image = lambda v: jnp.reshape(v, (-1, 1, 1))  # noqa: E731
+        focal_baseline = per_image(batch["focal"]) * per_image(batch["baseline"])
+        shifted = jnp.maximum(disparity + per_image(batch["doffs"]), 0.05)
+        main = losses.masked_mean(smooth_l1(focal_baseline / shifted - batch["depth_gt"]), mask)
+    logits = outputs["cost_logits"]
+    target, target_valid = coarse_target(batch["disparity_gt"], mask, downsample,
+                                         logits.shape[-3:-1])
+    return main + ce_weight * two_hot_cross_entropy(logits, target, target_valid)
+
+
+def _blur3(image: jax.Array) -> jax.Array:
+    """Separable [1, 2, 1] / 4 blur of (B, H, W, C) images, edges replicated."""
+    padded = jnp.pad(image, ((0, 0), (1, 1), (1, 1), (0, 0)), mode="edge")
+    rows = 0.25 * padded[:, :-2] + 0.5 * padded[:, 1:-1] + 0.25 * padded[:, 2:]
+    return 0.25 * rows[:, :, :-2] + 0.5 * rows[:, :, 1:-1] + 0.25 * rows[:, :, 2:]
+
+
+def photometric_augment(key: jax.Array, left: ArrayLike, right: ArrayLike, *,
+                        strength: float = 1.0) -> tuple[jax.Array, jax.Array]:
+    """Random gain, colour balance, gamma, blur and noise for a batch of pairs (pure).
+
+    Each image of each view draws its own values, so the two views also differ photometrically
+    (as real cameras do); geometry is untouched, so disparity labels stay exact.
+
+    Args:
+      key: a JAX PRNG key.
+      left, right: (B, H, W, 3) images in [0, 1].
+      strength: 0 = no change; 1 = gain 0.7-1.3, colour +-10 %, gamma 0.75-1.33, blur mix up to
+        100 %, noise sigma up to 0.03.
+
+    Returns:
+      (left, right) augmented, clipped to [0, 1].
+    """
+    views = jnp.stack([jnp.asarray(left), jnp.asarray(right)])  # (2, B, H, W, 3)
+    lead = views.shape[:2]
+    keys = jax.random.split(key, 5)
+    s = float(strength)
+    gain = 1.0 + s * jax.random.uniform(keys[0], lead + (1, 1, 1), minval=-0.3, maxval=0.3)
+    colour = 1.0 + s * jax.random.uniform(keys[1], lead + (1, 1, 3), minval=-0.1, maxval=0.1)
+    log_gamma = s * jax.random.uniform(keys[2], lead + (1, 1, 1), minval=-0.29, maxval=0.29)
+    blur_mix = s * jax.random.uniform(keys[3], lead + (1, 1, 1))
+    noise_sigma = s * 0.03 * jax.random.uniform(keys[4], lead + (1, 1, 1))
+    noise = jax.random.normal(jax.random.fold_in(key, 7), views.shape, views.dtype)
+
+    out = jnp.clip(views, 0.0, 1.0) ** jnp.exp(log_gamma)
+    flat = out.reshape((-1,) + out.shape[2:])
+    blurred = _blur3(flat).reshape(out.shape)
+    out = (1.0 - blur_mix) * out + blur_mix * blurred
+    out = out * gain * colour + noise_sigma * noise
+    out = jnp.clip(out, 0.0, 1.0)
+    return out[0], out[1]

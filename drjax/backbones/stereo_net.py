@@ -1,0 +1,216 @@
+"""DrStereo: drjax's learned stereo backbone, a small 2D-convolution network in Flax.
+
+Why this architecture (the fast end of the field, measured for XLA's CPU backend):
+- Shared features down to 1/4 resolution, then a correlation volume at 1/4 with the disparities
+  as channels (LightStereo's idea): a 192 px search is 48 channels of a 2D feature map, so the
+  cost aggregation is a 2D hourglass. 3D convolutions (PSMNet, GwcNet) and the full-resolution
+  recurrent updates of RAFT-Stereo are several times slower per pixel on CPU, where XLA's 2D
+  convolutions and dots are the only well-optimised kernels.
+- Soft-argmin over the aggregated cost gives a sub-pixel disparity at 1/4; a cross-entropy term
+  on the same distribution (see `drjax.backbones.stereo_loss`) keeps it unimodal: soft-argmin
+  regression alone collapses to a constant disparity within a few hundred steps.
+- RAFT's convex upsampling (each full-resolution pixel a learned convex mix of its 3x3 coarse
+  neighbours) brings the disparity to full resolution without blurring object edges the way
+  bilinear upsampling does.
+- A light residual refinement at 1/2 resolution guided by the left image (StereoNet's
+  edge-aware refinement) sharpens depth discontinuities, where learned backbones err most.
+
+Inputs are rectified pairs of any size: the network pads to a multiple of 32 inside and crops
+its output back. Disparity is in pixels of the input, left view, >= 0.
+"""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from drjax.models.layers import Upsample2x
+
+# Input sizes are padded to a multiple of this (the hourglass reaches 1/32 of the input).
+SIZE_MULTIPLE = 32
+# The smallest input side (pixels): below it the coarsest level has no interior.
+MIN_SIZE = 32
+DOWNSAMPLE = 4  # the cost volume's resolution, 1/DOWNSAMPLE of the input
+
+
+class ConvBN(nn.Module):
+    """3x3 (or `kernel`) convolution, optional stride, then ReLU (no batch statistics: the
+    network trains on small batches of crops, and inference must not depend on the batch)."""
+
+    features: int
+    stride: int = 1
+    kernel: int = 3
+    relu: bool = True
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        x = nn.Conv(self.features, (self.kernel, self.kernel), strides=self.stride,
+                    padding="SAME")(x)
+        return nn.relu(x) if self.relu else x
+
+
+class ResBlock(nn.Module):
+    features: int
+    stride: int = 1
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        y = ConvBN(self.features, self.stride)(x)
+        y = ConvBN(self.features, relu=False)(y)
+        if self.stride != 1 or x.shape[-1] != self.features:
+            x = nn.Conv(self.features, (1, 1), strides=self.stride)(x)
+        return nn.relu(x + y)
+
+
+class FeatureNet(nn.Module):
+    """(B, H, W, 3) in [0, 1] -> ((B, H/2, W/2, C2), (B, H/4, W/4, C4))."""
+
+    widths: tuple[int, int] = (32, 64)
+
+    @nn.compact
+    def __call__(self, image: jax.Array) -> tuple[jax.Array, jax.Array]:
+        x = (image - 0.5) / 0.25
+        half = ResBlock(self.widths[0])(ConvBN(self.widths[0], stride=2)(x))
+        quarter = ResBlock(self.widths[1], stride=2)(half)
+        quarter = ResBlock(self.widths[1])(quarter)
+        return half, quarter
+
+
+def correlation_volume(left_features: jax.Array, right_features: jax.Array,
+                       num_disparities: int) -> jax.Array:
+    """Cosine correlation of left features with right features shifted by 0..D-1 pixels.
+
+    Args:
+      left_features, right_features: (B, h, w, C) feature maps of the two views.
+      num_disparities: D, the number of integer shifts (pixels at this resolution).
+
+    Returns:
+      (B, h, w, D): channel d is the cosine similarity of left pixel x with right pixel x - d;
+      0 where x - d falls outside the image.
+    """
+    def normalise(f):
+        return f * jax.lax.rsqrt(jnp.sum(f * f, axis=-1, keepdims=True) + 1e-6)
+
+    left, right = normalise(left_features), normalise(right_features)
+    width = left.shape[2]
+    channels = []
+    for d in range(num_disparities):
+        if d == 0:
+            shifted = right
+        elif d >= width:
+            shifted = jnp.zeros_like(right)
+        else:
+            shifted = jnp.pad(right[:, :, : width - d], ((0, 0), (0, 0), (d, 0), (0, 0)))
+        channels.append(jnp.sum(left * shifted, axis=-1))
+    return jnp.stack(channels, axis=-1)
+
+
+def soft_argmin(logits: jax.Array) -> jax.Array:
+    """Expected disparity index under softmax(logits) over the last axis: (..., D) -> (...)."""
+    probabilities = jax.nn.softmax(logits, axis=-1)
+    return jnp.sum(probabilities * jnp.arange(logits.shape[-1], dtype=logits.dtype), axis=-1)
+
+
+def convex_upsample(disparity: jax.Array, mask_logits: jax.Array, factor: int) -> jax.Array:
+    """RAFT's convex upsampling of a coarse map: (B, h, w) and (B, h, w, 9 f^2) -> (B, f h, f w).
+
+    Each fine pixel is a convex combination (softmax over 9) of its coarse 3x3 neighbourhood;
+    values are multiplied by `factor` (a disparity in coarse pixels becomes fine pixels).
+    """
+    batch, height, width = disparity.shape
+    padded = jnp.pad(disparity * factor, ((0, 0), (1, 1), (1, 1)), mode="edge")
+    neighbours = jnp.stack(
+        [padded[:, i:i + height, j:j + width] for i in range(3) for j in range(3)], axis=-1)
+    weights = jax.nn.softmax(mask_logits.reshape(batch, height, width, factor, factor, 9), -1)
+    fine = jnp.sum(weights * neighbours[:, :, :, None, None, :], axis=-1)  # (B, h, w, f, f)
+    return jnp.transpose(fine, (0, 1, 3, 2, 4)).reshape(batch, height * factor, width * factor)
+
+
+class DrStereo(nn.Module):
+    """Rectified pair -> left-view disparity (px).
+
+    Attributes:
+      max_disparity: the largest disparity searched, pixels of the input (a multiple of 4).
+      feature_widths: channels of the 1/2 and 1/4 features.
+      hourglass_widths: channels of the aggregation at 1/4, 1/8, 1/16 and 1/32.
+      refine: add the 1/2-resolution edge-aware residual refinement.
+      refine_width: channels of that refinement.
+    """
+
+    max_disparity: int = 192
+    feature_widths: tuple[int, int] = (32, 64)
+    hourglass_widths: tuple[int, int, int, int] = (64, 96, 128, 160)
+    refine: bool = True
+    refine_width: int = 16
+
+    @nn.compact
+    def __call__(self, left: jax.Array, right: jax.Array) -> dict[str, jax.Array]:
+        """Args:
+          left, right: (B, H, W, 3) images scaled to [0, 1], H and W >= MIN_SIZE.
+
+        Returns:
+          dict with "disparity" (B, H, W) pixels, "cost_logits" (B, ceil(H/4), ceil(W/4), D/4)
+          the disparity distribution at 1/4 (index d means 4 d pixels), and
+          "disparity_coarse" (B, ceil(H/4), ceil(W/4)) its soft-argmin in input pixels.
+        """
+        if self.max_disparity % DOWNSAMPLE or self.max_disparity <= 0:
+            raise ValueError(f"max_disparity must be a positive multiple of {DOWNSAMPLE}, got "
+                             f"{self.max_disparity}")
+        height, width = left.shape[1:3]
+        if height < MIN_SIZE or width < MIN_SIZE:
+            raise ValueError(f"DrStereo needs images of at least {MIN_SIZE}x{MIN_SIZE} pixels, "
+                             f"got {height}x{width}")
+        pad_h = SIZE_MULTIPLE * -(-height // SIZE_MULTIPLE) - height
+        pad_w = SIZE_MULTIPLE * -(-width // SIZE_MULTIPLE) - width
+        pad = ((0, 0), (0, pad_h), (0, pad_w), (0, 0))
+        left_p, right_p = jnp.pad(left, pad, mode="edge"), jnp.pad(right, pad, mode="edge")
+
+        features = FeatureNet(self.feature_widths)
+        both_half, both_quarter = features(jnp.concatenate([left_p, right_p], axis=0))
+        batch = left.shape[0]
+        left_half, left_quarter = both_half[:batch], both_quarter[:batch]
+        right_quarter = both_quarter[batch:]
+        bins = self.max_disparity // DOWNSAMPLE
+        correlation = correlation_volume(left_quarter, right_quarter, bins)
+
+        w0, w1, w2, w3 = self.hourglass_widths
+        context = ConvBN(w0 // 2, kernel=1)(left_quarter)
+        level0 = ResBlock(w0)(jnp.concatenate([correlation, context], axis=-1))
+        level1 = ResBlock(w1)(ResBlock(w1, stride=2)(level0))
+        level2 = ResBlock(w2)(ResBlock(w2, stride=2)(level1))
+        level3 = ResBlock(w3)(ResBlock(w3, stride=2)(level2))
+        up2 = ResBlock(w2)(nn.relu(Upsample2x(w2)(level3)) + level2)
+        up1 = ResBlock(w1)(nn.relu(Upsample2x(w1)(up2)) + level1)
+        up0 = ResBlock(w0)(nn.relu(Upsample2x(w0)(up1)) + level0)
+        # The correlation passes straight through, so the network starts from plain matching.
+        logits = nn.Conv(bins, (3, 3), padding="SAME")(up0) + 10.0 * correlation
+        coarse = soft_argmin(logits)  # 1/4-resolution pixels
+
+        mask = ConvBN(w0)(up0)
+        mask = 0.25 * nn.Conv(9 * DOWNSAMPLE * DOWNSAMPLE, (1, 1))(mask)
+        disparity = convex_upsample(coarse, mask, DOWNSAMPLE)
+
+        if self.refine:
+            disparity = disparity + self._refinement(disparity, left_p, left_half)
+        disparity = jnp.maximum(disparity, 0.0)
+        return {
+            "disparity": disparity[:, :height, :width],
+            "cost_logits": logits[:, : -(-height // DOWNSAMPLE), : -(-width // DOWNSAMPLE)],
+            "disparity_coarse": DOWNSAMPLE * coarse[:, : -(-height // DOWNSAMPLE),
+                                                    : -(-width // DOWNSAMPLE)],
+        }
+
+    def _refinement(self, disparity, left, left_half):
+        """A residual (B, H, W) in pixels from the disparity and the left image at 1/2."""
+        batch, height, width = disparity.shape
+        half = disparity.reshape(batch, height // 2, 2, width // 2, 2).mean(axis=(2, 4)) / 2
+        image = left.reshape(batch, height // 2, 2, width // 2, 2, 3).mean(axis=(2, 4))
+        x = jnp.concatenate([half[..., None] / 32.0, image - 0.5, left_half], axis=-1)
+        x = ConvBN(self.refine_width)(x)
+        for dilation in (1, 2, 4, 1):
+            y = nn.Conv(self.refine_width, (3, 3), kernel_dilation=dilation, padding="SAME")(x)
+            x = nn.relu(x + y)
+        residual = nn.Conv(1, (3, 3), padding="SAME", kernel_init=nn.initializers.zeros)(x)
+        residual = jax.image.resize(residual[..., 0], (batch, height, width), "linear")
+        return 2.0 * residual

@@ -1,0 +1,195 @@
+"""The "backbone" task: the learned stereo network (drjax.backbones.stereo_net.DrStereo).
+
+Trained on prepared data sets like the refiner (it reads left, right and the ground truth; a
+backbone disparity in the shards, e.g. SGBM's, is only scored beside it), with smooth L1 on
+disparity or on depth plus a cross-entropy term (drjax.backbones.objectives), and photometric
+augmentation inside the jitted step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from drjax import geometry, losses, metrics
+from drjax.errors import ConfigError
+
+NAME = "backbone"
+MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width")
+BATCH_KEYS = ("left", "right", "disparity_gt", "depth_gt", "valid", "focal", "baseline", "doffs")
+# A shard's own backbone disparity, scored beside the network when present.
+REFERENCE_KEY = "disparity_backbone"
+
+
+def _values(model_config) -> dict:
+    return dict(model_config.to_dict() if hasattr(model_config, "to_dict") else model_config)
+
+
+def build_model(model_config):
+    """The DrStereo that `config.model` describes; ConfigError on unknown keys or bad values."""
+    from drjax.backbones.stereo_net import DOWNSAMPLE, DrStereo
+
+    values = _values(model_config)
+    unknown = sorted(set(values) - set(MODEL_KEYS))
+    if unknown:
+        raise ConfigError(f"config.model has unknown keys {unknown} for task 'backbone'; known "
+                          f"keys: {MODEL_KEYS}")
+    max_disparity = values.get("max_disparity", DrStereo.max_disparity)
+    if (not isinstance(max_disparity, int | float) or max_disparity <= 0
+            or int(max_disparity) != max_disparity or int(max_disparity) % DOWNSAMPLE):
+        raise ConfigError(f"config.model.max_disparity must be a positive multiple of "
+                          f"{DOWNSAMPLE} pixels, got {max_disparity!r}")
+    features = tuple(int(v) for v in values.get("feature_widths", DrStereo.feature_widths))
+    hourglass = tuple(int(v) for v in values.get("hourglass_widths", DrStereo.hourglass_widths))
+    if len(features) != 2 or len(hourglass) != 4 or min(features + hourglass) <= 0:
+        raise ConfigError("config.model.feature_widths needs 2 and hourglass_widths 4 positive "
+                          f"widths, got {features} and {hourglass}")
+    refine_width = int(values.get("refine_width", DrStereo.refine_width))
+    if refine_width <= 0:
+        raise ConfigError(f"config.model.refine_width must be > 0, got {refine_width}")
+    return DrStereo(max_disparity=int(max_disparity), feature_widths=features,
+                    hourglass_widths=hourglass, refine=bool(values.get("refine", True)),
+                    refine_width=refine_width)
+
+
+def model_defaults() -> dict:
+    from drjax.backbones.stereo_net import DrStereo
+
+    return {k: getattr(DrStereo, k) for k in MODEL_KEYS}
+
+
+def example_batch(crop_size, batch_size: int = 1) -> dict:
+    height, width = (int(v) for v in crop_size)
+    image = np.zeros((batch_size, height, width, 3), np.float32)
+    plane = np.zeros((batch_size, height, width), np.float32)
+    scalar = np.ones((batch_size,), np.float32)
+    return dict(left=image, right=image, disparity_gt=plane, depth_gt=plane, valid=plane,
+                focal=scalar, baseline=scalar, doffs=0 * scalar)
+
+
+def init_params(model, key, batch):
+    return model.init(key, batch["left"], batch["right"])["params"]
+
+
+def scored_mask(batch, *, max_disparity: float, max_depth: float | None = None) -> jax.Array:
+    """(B, H, W) pixels trained on or scored: ground truth known, 0 < d_gt < max_disparity (px),
+    and depth <= max_depth (m) when given (the evaluation protocol)."""
+    disparity = batch["disparity_gt"]
+    mask = (batch["valid"] > 0) & (disparity > 0) & (disparity < max_disparity)
+    mask = mask & jnp.isfinite(disparity)
+    if max_depth is not None:
+        mask = mask & (batch["depth_gt"] > 0) & (batch["depth_gt"] <= max_depth)
+    return mask
+
+
+def disparity_scores(disparity, batch, mask) -> dict:
+    """Per-batch means of EPE (px), D1-1px and D1-3px (fractions) and depth error (m)."""
+    per_image = lambda v: jnp.reshape(v, (-1, 1, 1))  # noqa: E731
+    depth = geometry.disparity_to_depth(
+        jnp.maximum(disparity, 1e-3), focal=per_image(batch["focal"]),
+        baseline=per_image(batch["baseline"]), doffs=per_image(batch["doffs"]))
+    gt = batch["disparity_gt"]
+    return {
+        "epe": jnp.mean(metrics.end_point_error(disparity, gt, mask)),
+        "d1_1px": jnp.mean(metrics.bad_pixel_rate(disparity, gt, mask, threshold=1.0)),
+        "d1_3px": jnp.mean(metrics.bad_pixel_rate(disparity, gt, mask, threshold=3.0)),
+        "depth_error": jnp.mean(metrics.depth_error(depth, batch["depth_gt"], mask)),
+    }
+
+
+@dataclasses.dataclass(frozen=True)
+class Objective:
+    """The backbone's loss on a batch, photometric augmentation included:
+    (loss, {"loss", "epe", "d1_1px", "d1_3px", "depth_error"})."""
+
+    loss_type: str = "disparity"
+    cross_entropy_weight: float = 0.1
+    augment_strength: float = 1.0
+    max_depth: float = 100.0
+
+    def __call__(self, model, params, batch, rng):
+        from drjax.backbones import objectives
+
+        left, right = batch["left"], batch["right"]
+        if self.augment_strength > 0:
+            left, right = objectives.photometric_augment(rng, left, right,
+                                                         strength=self.augment_strength)
+        outputs = model.apply({"params": params}, left, right)
+        mask = scored_mask(batch, max_disparity=model.max_disparity,
+                           max_depth=self.max_depth if self.loss_type == "depth" else None)
+        loss = objectives.stereo_loss(outputs, batch, mask, loss_type=self.loss_type,
+                                      ce_weight=self.cross_entropy_weight)
+        scores = disparity_scores(outputs["disparity"], batch, mask)
+        return loss, {"loss": loss, **scores}
+
+
+def make_objective(config) -> Objective:
+    from drjax.backbones.objectives import LOSS_TYPES
+
+    train = config.train
+    loss_type = str(train.get("backbone_loss", "disparity"))
+    if loss_type not in LOSS_TYPES:
+        raise ConfigError(f"config.train.backbone_loss must be one of {LOSS_TYPES}, got "
+                          f"{loss_type!r}")
+    weight = float(train.get("cross_entropy_weight", 0.1))
+    strength = float(train.get("augment_strength", 1.0))
+    if weight < 0 or strength < 0:
+        raise ConfigError("config.train.cross_entropy_weight and augment_strength must be >= 0")
+    return Objective(loss_type=loss_type, cross_entropy_weight=weight, augment_strength=strength,
+                     max_depth=float(train.max_depth))
+
+
+def required_batch_keys(config) -> set:
+    return set(BATCH_KEYS)
+
+
+def _to_batch(example) -> dict:
+    batch = {}
+    for key in BATCH_KEYS + (REFERENCE_KEY,):
+        if key not in example:
+            continue
+        value = np.asarray(example[key])
+        if key in ("left", "right"):
+            value = value.astype(np.float32) / (255.0 if value.dtype == np.uint8 else 1.0)
+        batch[key] = value.astype(np.float32)[None]
+    return batch
+
+
+@functools.lru_cache(maxsize=8)
+def _heldout_scores(model, max_depth: float, with_reference: bool):
+    def score(params, batch):
+        mask = scored_mask(batch, max_disparity=model.max_disparity, max_depth=max_depth)
+        mask = losses.evaluation_mask(batch["depth_gt"], batch["disparity_gt"],
+                                      max_depth=max_depth, max_disparity=1e9) & mask
+        disparity = model.apply({"params": params}, batch["left"], batch["right"])["disparity"]
+        result = disparity_scores(disparity, batch, mask)
+        if with_reference:
+            reference = disparity_scores(batch[REFERENCE_KEY], batch, mask)
+            result.update({f"{k}_backbone": v for k, v in reference.items()})
+        return result
+
+    return jax.jit(score)
+
+
+def evaluate_heldout(model, params, examples, config) -> dict:
+    """Mean per-image EPE, D1-1px, D1-3px and depth error (depth <= config.train.max_depth) of
+    the network on up to config.eval.max_examples full-size examples, and of the data set's own
+    backbone disparity (keys suffixed "_backbone") when the examples carry one."""
+    max_depth, limit = float(config.train.max_depth), int(config.eval.max_examples)
+    totals: dict[str, float] = {}
+    count = 0
+    for example in examples:
+        if count >= limit:
+            break
+        batch = _to_batch(example)
+        score = _heldout_scores(model, max_depth, REFERENCE_KEY in batch)
+        for name, value in jax.device_get(score(params, batch)).items():
+            totals[name] = totals.get(name, 0.0) + float(value)
+        count += 1
+    result = {name: total / max(count, 1) for name, total in totals.items()}
+    result["num_examples"] = count
+    return result

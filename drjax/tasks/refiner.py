@@ -1,0 +1,81 @@
+"""The "refiner" task: the DR network (drjax.models.DepthRefiner) on a backbone's disparity,
+trained with the paper's relative loss (drjax.train_metrics has the loss and the scores)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from drjax import train_metrics
+from drjax.errors import ConfigError
+
+NAME = "refiner"
+BATCH_KEYS = train_metrics.BATCH_KEYS
+
+
+def build_model(model_config):
+    from drjax.models import build_model as build_refiner
+
+    return build_refiner(model_config)
+
+
+def model_defaults() -> dict:
+    from drjax.models import MODEL_KEYS, DepthRefiner
+
+    return {k: getattr(DepthRefiner, k) for k in MODEL_KEYS}
+
+
+def example_batch(crop_size, batch_size: int = 1) -> dict:
+    """Zeros shaped like a training batch (for init and shape inference)."""
+    height, width = (int(v) for v in crop_size)
+    image = np.zeros((batch_size, height, width, 3), np.float32)
+    plane = np.zeros((batch_size, height, width), np.float32)
+    scalar = np.ones((batch_size,), np.float32)
+    batch = {key: plane for key in BATCH_KEYS}
+    batch.update(left=image, right=image, focal=scalar, baseline=scalar, doffs=0 * scalar,
+                 max_disparity=scalar)
+    return batch
+
+
+def init_params(model, key, batch):
+    return model.init(key, **train_metrics.model_inputs(batch))["params"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Objective:
+    """The refiner's loss and logged scores on a batch: (loss, {"loss", "depth_error", "epe"})."""
+
+    max_depth: float
+    loss_weighting: str = "none"
+
+    def __call__(self, model, params, batch, rng):
+        outputs = model.apply({"params": params}, **train_metrics.model_inputs(batch),
+                              rngs={"dropout": rng})
+        scores = train_metrics.score(outputs, batch, mode=model.mode, max_depth=self.max_depth,
+                                     loss_weighting=self.loss_weighting)
+        return scores["loss"], scores
+
+
+def make_objective(config) -> Objective:
+    weighting = str(config.train.get("loss_weighting", "none"))
+    if weighting not in train_metrics.LOSS_WEIGHTINGS:
+        raise ConfigError(f"config.train.loss_weighting must be one of "
+                          f"{tuple(train_metrics.LOSS_WEIGHTINGS)}, got {weighting!r}")
+    if weighting != "none" and config.model.mode != "multiplicative":
+        raise ConfigError(f"config.train.loss_weighting={weighting!r} needs "
+                          "model.mode='multiplicative'")
+    return Objective(max_depth=float(config.train.max_depth), loss_weighting=weighting)
+
+
+def required_batch_keys(config) -> set:
+    needed = set(BATCH_KEYS) - {"backbone_valid"}
+    if "backbone_valid" in tuple(config.model.extra_inputs):
+        needed.add("backbone_valid")
+    return needed
+
+
+def evaluate_heldout(model, params, examples, config) -> dict:
+    return train_metrics.evaluate_heldout(
+        model, params, examples, max_depth=float(config.train.max_depth),
+        max_examples=int(config.eval.max_examples))
