@@ -19,6 +19,8 @@ from drjax import configuration
 from drjax.errors import CheckpointError
 
 CONFIG_NAME = "config.json"
+# Which backbone made the disparities a refiner was trained on (drjax infer's default backbone).
+BACKBONE_RECORD_NAME = "backbone.json"
 CHECKPOINT_DIR = "checkpoints"
 _STATE = "state"
 _DATA = "data_iterator"
@@ -44,6 +46,35 @@ def read_config(workdir):
         return configuration.from_json(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise CheckpointError(f"{path}: saved config is not valid JSON ({err})") from err
+
+
+def write_backbone_record(workdir, data_dir) -> pathlib.Path | None:
+    """Records the prepared data set's backbone ({"name", "checkpoint", "max_disparity",
+    "data_dir"}) in workdir/backbone.json; None when the data set does not say."""
+    from drjax.data import pipeline
+
+    info = pipeline.dataset_info(str(data_dir))
+    if not info.get("backbone"):
+        return None
+    record = {"name": str(info["backbone"]), "checkpoint": info.get("backbone_checkpoint"),
+              "max_disparity": info.get("max_disparity"), "data_dir": str(data_dir)}
+    target = pathlib.Path(workdir) / BACKBONE_RECORD_NAME
+    with tempfile.NamedTemporaryFile("w", dir=workdir, suffix=".tmp", delete=False) as handle:
+        json.dump(record, handle, indent=2, sort_keys=True)
+    os.replace(handle.name, target)
+    return target
+
+
+def read_backbone_record(workdir) -> dict | None:
+    """The backbone a refiner checkpoint was trained on (see write_backbone_record), or None
+    for a checkpoint written before drjax recorded it."""
+    path = pathlib.Path(workdir) / BACKBONE_RECORD_NAME
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise CheckpointError(f"{path}: backbone record is not valid JSON ({err})") from err
 
 
 def _normalised(section) -> dict:

@@ -21,7 +21,8 @@ SUBCOMMANDS = {
     "experiment": "the paper's experiments: ablation, quadratic error, shading, cross-calibration",
     "infer": "refine depth for your own stereo pairs from a checkpoint",
     "export": "serialise the inference function with jax.export",
-    "demo": "the main job: synthetic data, SGBM, training, evaluation and inference",
+    "backbone": "the learned stereo backbone: evaluate it beside SGBM, package its weights",
+    "demo": "the main job: synthetic data, learned backbone, training, evaluation and inference",
     "bench": "speed benchmark of drjax against its PyTorch twin",
 }
 

@@ -2,10 +2,13 @@
 
 Everything goes under one folder (default ./drjax-demo):
 
-  data/synthetic/      the rendered synthetic world with SGBM disparities (TFDS array_record)
+  data/synthetic/      the rendered synthetic world with the backbone's disparities (TFDS
+                       array_record); the backbone is drjax's learned stereo network with its
+                       shipped weights (`--backbone sgbm` for OpenCV's SGBM)
   runs/multiplicative/ the training workdir: config.json, checkpoints/, metrics.jsonl
-  eval/                metrics.json, per_image.csv, table.md (the paper's Table 1 layout),
-                       clamp_only.json (the network's output zeroed: the input clamp alone)
+  eval/                metrics.json (with "network_off": the refiner with its network output
+                       zeroed, i.e. only its input processing), per_image.csv, table.md (the
+                       paper's Table 1 layout), network_off.json
   quadratic/           quadratic.json, quadratic.png (error vs distance, the paper's Fig. 2)
   shading/             shading.png (the paper's Fig. 1)
   infer/input, infer/output   a few held-out pairs as files, and what `drjax infer` made of them
@@ -163,8 +166,20 @@ def _held_out_pairs(data_dir, folder: pathlib.Path, count: int) -> list[dict]:
     return cameras
 
 
+# The refiner config each backbone's demo trains by default (see `default_config`).
+DEFAULT_CONFIGS = {"learned": "synthetic_paper", "sgbm": "synthetic"}
+
+
+def default_config(backbone: str) -> str:
+    """The paper's refiner on the learned backbone; on SGBM the extensions (backbone_valid
+    input, 100 m clamp) that measured best there (configs/synthetic.py)."""
+    if backbone not in DEFAULT_CONFIGS:
+        raise ConfigError(f"--backbone must be one of {tuple(DEFAULT_CONFIGS)}, got {backbone!r}")
+    return DEFAULT_CONFIGS[backbone]
+
+
 def infer_held_out(workdir, data_dir, out: pathlib.Path, *, count: int):
-    """`drjax infer` (SGBM backbone, the data set's camera) on `count` held-out pairs."""
+    """`drjax infer` (the data set's backbone and camera) on `count` held-out pairs."""
     from drjax import checkpoints, infer
     from drjax.backbones import make_backbone
     from drjax.geometry import Calibration
@@ -174,7 +189,12 @@ def infer_held_out(workdir, data_dir, out: pathlib.Path, *, count: int):
     model, params, _ = checkpoints.load_for_inference(workdir)
     pairs, skipped = infer.match_pairs(str(out / "input" / "left" / "*.png"),
                                        str(out / "input" / "right" / "*.png"))
-    backbone = make_backbone("sgbm", num_disparities=int(-(-camera["max_disparity"] // 16) * 16))
+    record = checkpoints.read_backbone_record(workdir) or {}
+    if record.get("name") == "learned":
+        backbone = make_backbone("learned", checkpoint=record.get("checkpoint"))
+    else:
+        backbone = make_backbone("sgbm",
+                                 num_disparities=int(-(-camera["max_disparity"] // 16) * 16))
     return infer.infer_files(
         pairs, refiner=infer.BatchRefiner(model, params), backbone=backbone,
         camera=infer.CameraInfo(Calibration(camera["focal"], camera["baseline"], camera["doffs"])),
@@ -196,19 +216,22 @@ def evaluate_held_out(workdir, data_dir, out: pathlib.Path, *, label: str, progr
 
     result = _common.evaluate_checkpoint(workdir, data_dir, split="test", on_image=both,
                                          progress=progress)
+    network_off = evaluate_network_off(workdir, data_dir, out, progress=progress)
+    result.summary["network_off"] = network_off["refined"]
     written = {"eval": evaluate.write_evaluation(result, out / "eval", label=label)}
     pixels = pool.arrays()
     quadratic = analysis.quadratic_analysis(pixels["gt"], pixels["backbone"], pixels["refined"])
     written["quadratic"] = analysis.write_quadratic(quadratic, out / "quadratic", label=label)
     written["shading"] = analysis.write_shading(rows, out / "shading", label=label)
-    return {"summary": result.summary, "written": written, "quadratic": quadratic}
+    return {"summary": result.summary, "written": written, "quadratic": quadratic,
+            "network_off": network_off}
 
 
-def evaluate_clamp_only(workdir, data_dir, out: pathlib.Path, *, progress: bool):
-    """The held-out scores with the network's output zeroed: what the input clamp alone does.
-
-    None when the model has no clamp (then "w/o DR" already is the network-free result).
-    """
+def evaluate_network_off(workdir, data_dir, out: pathlib.Path, *, progress: bool) -> dict:
+    """The held-out scores of the refiner with its network output zeroed (its residual head's
+    weights set to 0): only its input processing, such as a clamp, is left. Without a clamp
+    "refined" equals the backbone. Written to eval/network_off.json (and clamp_only.json,
+    its older name, when the model clamps)."""
     import jax
     import numpy as np
 
@@ -216,15 +239,21 @@ def evaluate_clamp_only(workdir, data_dir, out: pathlib.Path, *, progress: bool)
     from drjax.data import pipeline
 
     model, params, _ = checkpoints.load_for_inference(workdir)
-    if getattr(model, "max_input_depth", None) is None:
-        return None
     silent = jax.tree_util.tree_map_with_path(
         lambda path, leaf: np.zeros_like(leaf) if "residual_head" in jax.tree_util.keystr(path)
         else leaf, params)
     result = evaluate.evaluate(model, silent, pipeline.iterate_examples(str(data_dir), split="test"),
                                progress=progress)
-    evaluate.write_json(out / "eval" / "clamp_only.json", result.summary)
-    return {"summary": result.summary, "clamp": float(model.max_input_depth)}
+    evaluate.write_json(out / "eval" / "network_off.json", result.summary)
+    if getattr(model, "max_input_depth", None) is not None:
+        evaluate.write_json(out / "eval" / "clamp_only.json", result.summary)
+    return result.summary
+
+
+def checkpoints_model(workdir):
+    from drjax import checkpoints
+
+    return checkpoints.load_for_inference(workdir)[0]
 
 
 def run_demo(
@@ -234,6 +263,8 @@ def run_demo(
     smoke: bool = False,
     config: str | None = None,
     overrides: Sequence[str] = (),
+    backbone: str = "learned",
+    backbone_checkpoint: str | None = None,
     progress: bool = True,
     say: Callable[[str], None] = lambda text: print(text, file=sys.stderr),
 ) -> dict[str, Any]:
@@ -243,8 +274,11 @@ def run_demo(
       out: output folder (created).
       minutes: wall-clock budget; more minutes buy more data and training steps.
       smoke: a tiny data set and network (seconds; for tests).
-      config: config file or configs/ name (default configs/synthetic.py).
+      config: config file or configs/ name (default: configs/synthetic_paper.py on the
+        learned backbone, configs/synthetic.py on SGBM).
       overrides: "key=value" config overrides applied last.
+      backbone: "learned" (drjax's stereo network) or "sgbm".
+      backbone_checkpoint: the learned backbone's weights (None = the shipped ones).
     """
     from drjax import evaluate
     from drjax.experiments import _common
@@ -252,17 +286,26 @@ def run_demo(
     started = time.perf_counter()
     out = pathlib.Path(out).absolute()
     out.mkdir(parents=True, exist_ok=True)
+    config = config or default_config(backbone)
+    if backbone_checkpoint is not None and backbone != "learned":
+        raise ConfigError("--backbone-checkpoint applies to --backbone learned")
     base = _common.load_config(config, list(SMOKE_OVERRIDES if smoke else ()) + list(overrides))
     plan = make_plan(minutes, smoke=smoke, config=base)
     timer = _common.Timer(out)
-    label = "SGBM"
+    label = {"learned": "learned (DrStereo)", "sgbm": "SGBM"}[backbone]
+    options = {"checkpoint": backbone_checkpoint} if backbone == "learned" else {}
+    if backbone == "learned":
+        from drjax.backbones import make_backbone
+
+        make_backbone("learned", checkpoint=backbone_checkpoint)  # missing weights: fail now
     with timer.stage("prepare"):
         say(f"[1/4] rendering {plan.num_examples} synthetic {plan.width}x{plan.height} pairs "
-            "and running SGBM")
+            f"and running the {label} backbone")
         data_dir = _common.prepare_once(
-            out / "data" / "synthetic", source="synthetic", num_examples=plan.num_examples,
+            out / "data" / ("synthetic" if backbone == "sgbm" else f"synthetic-{backbone}"),
+            source="synthetic", num_examples=plan.num_examples,
             height=plan.height, width=plan.width, seed=int(base.seed),
-            backbone=str(base.data.auto_prepare.backbone))
+            backbone=backbone, backbone_options=options)
     workdir = out / "runs" / "multiplicative"
     with timer.stage("train"):
         seconds = minutes * 60 - (time.perf_counter() - started) - plan.reserve_seconds
@@ -271,14 +314,16 @@ def run_demo(
     with timer.stage("evaluate"):
         say("[3/4] evaluating the held-out split")
         evaluation = evaluate_held_out(workdir, data_dir, out, label=label, progress=progress)
-        clamp_only = evaluate_clamp_only(workdir, data_dir, out, progress=progress)
+        network_off = evaluation["network_off"]
+        clamp = getattr(checkpoints_model(workdir), "max_input_depth", None)
     with timer.stage("infer"):
         say(f"[4/4] drjax infer on {plan.infer_pairs} held-out pairs")
         report = infer_held_out(workdir, data_dir, out / "infer", count=plan.infer_pairs)
     summary = evaluation["summary"]
     rows = {label: summary}
-    if clamp_only:
-        rows[f"{label}, clamp at {clamp_only['clamp']:g} m only"] = clamp_only["summary"]
+    off_label = (f"{label}, clamp at {clamp:g} m only" if clamp is not None
+                 else f"{label}, network off")
+    rows[off_label] = network_off
     table = evaluate.markdown_table(rows)
     elapsed = time.perf_counter() - started
     lines = [
@@ -288,11 +333,12 @@ def run_demo(
         table.rstrip(),
         evaluate.change_line(summary),
     ]
-    if clamp_only:
-        change = evaluate.relative_change(summary["backbone"]["depth_error"],
-                                          clamp_only["summary"]["refined"]["depth_error"])
-        lines.append(f"(Second row: the refiner with its network output zeroed, i.e. only the "
-                     f"input clamp; it changes depth error by {change * 100:+.1f} % alone.)")
+    off_change = evaluate.relative_change(network_off["refined"]["depth_error"],
+                                          summary["refined"]["depth_error"])
+    what = "only the input clamp" if clamp is not None else "the backbone as it is"
+    lines.append(f"(Second row: the refiner with its network output zeroed, i.e. {what}; "
+                 f"the network itself changes depth error by {off_change * 100:+.1f} % "
+                 "against it.)")
     lines += [
         "",
         f"drjax demo finished in {elapsed / 60:.1f} min. Everything is under {out}:",

@@ -243,7 +243,10 @@ def prepare_pair(files: PairFiles, camera: CameraInfo | None, *, backbone=None) 
         if backbone is None:
             limit = camera.max_disparity or DEFAULT_MAX_DISPARITY
             backbone = make_backbone("sgbm", num_disparities=int(-(-limit // 16) * 16))
-        disparity, valid = backbone(left, right, camera.calibration)
+        try:
+            disparity, valid = backbone(left, right, camera.calibration)
+        except ValueError as err:  # the backbone's own check (size, format): name the file
+            raise InputError(str(err), files.left) from None
     return PreparedPair(files.stem, left, right, disparity, np.asarray(valid, np.uint8), camera)
 
 

@@ -224,6 +224,9 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
                                            where=str(workdir))
         if is_chief:
             checkpoints.write_config(workdir, config)
+            recorded_data = data_dir or config.data.dir
+            if recorded_data and tasks.task_name(config) == "refiner":
+                checkpoints.write_backbone_record(workdir, recorded_data)
             # Records logged after the checkpoint we restart from would appear twice.
             _truncate_metrics_log(workdir, latest or 0)
         state_sharding = distributed.replicated_sharding(mesh)

@@ -15,7 +15,8 @@ from drjax.experiments import _common
 
 def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
     out = tmp_path / "demo out"
-    assert cli.main(["demo", "--out", str(out), "--smoke", "--minutes", "0.3"]) == 0
+    assert cli.main(["demo", "--out", str(out), "--smoke", "--minutes", "0.3",
+                     "--backbone", "sgbm"]) == 0
     printed = capsys.readouterr().out
 
     row = next(line for line in printed.splitlines() if line.startswith("| SGBM |"))
@@ -36,6 +37,7 @@ def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
         json.loads((out / "eval" / "metrics.json").read_text())["backbone"])
 
     metrics = json.loads((out / "eval" / "metrics.json").read_text())
+    assert metrics["network_off"] == pytest.approx(clamp_only["refined"])
     assert f"{metrics['backbone']['depth_error']:.3f}" == cells[1]  # the table is metrics.json
     assert f"{metrics['refined']['epe']:.3f}" == cells[2]
     assert metrics["num_images"] >= 1
@@ -61,7 +63,8 @@ def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
 
     # A second run on the same folder reuses the data set and the finished training run.
     steps = sorted(p.name for p in (out / "runs" / "multiplicative" / "checkpoints").iterdir())
-    assert cli.main(["demo", "--out", str(out), "--smoke", "--minutes", "0.3"]) == 0
+    assert cli.main(["demo", "--out", str(out), "--smoke", "--minutes", "0.3",
+                     "--backbone", "sgbm"]) == 0
     captured = capsys.readouterr()
     assert "reusing the training run" in captured.err
     assert sorted(p.name for p in (out / "runs" / "multiplicative" / "checkpoints").iterdir()) == steps
@@ -85,3 +88,37 @@ def test_step_time_ignores_the_compiling_first_step():
     # 30 s compile, two slow warm-up steps, then 1 s per step.
     timed.times = [0.0, 30.0, 33.0, 36.0, 37.0, 38.0, 39.0, 40.0]
     assert timed.seconds_per_step() == pytest.approx(1.0)
+
+
+def test_smoke_demo_on_the_learned_backbone_reports_network_off(tmp_path, capsys):
+    from _tiny_backbone import write_tiny_weights
+
+    weights = write_tiny_weights(tmp_path / "weights")
+    out = tmp_path / "demo"
+    assert cli.main(["demo", "--out", str(out), "--smoke", "--minutes", "0.3",
+                     "--backbone-checkpoint", str(weights)]) == 0
+    printed = capsys.readouterr().out
+    assert "| learned (DrStereo) |" in printed
+    off_row = next(line for line in printed.splitlines()
+                   if line.startswith("| learned (DrStereo), network off |"))
+    metrics = json.loads((out / "eval" / "metrics.json").read_text())
+    # The paper's refiner has no clamp: with its network zeroed it is the backbone itself.
+    assert metrics["network_off"] == pytest.approx(metrics["backbone"], rel=1e-5)
+    assert f"{metrics['network_off']['depth_error']:.3f}" == off_row.split("|")[2].strip()
+    assert set(metrics["network_off"]) == set(metrics["refined"])
+    assert "the network itself changes depth error by" in printed
+    record = json.loads((out / "runs" / "multiplicative" / "backbone.json").read_text())
+    assert record["name"] == "learned" and record["checkpoint"] == str(weights.absolute())
+    info = json.loads(next((out / "data").glob("synthetic-learned/**/metadata.json")).read_text())
+    assert info["backbone"] == "learned" and info["max_disparity"] == 32.0
+    config = json.loads((out / "runs" / "multiplicative" / "config.json").read_text())
+    assert config["model"]["extra_inputs"] == [] and config["model"]["max_input_depth"] is None
+    for depth in (out / "infer" / "output").glob("*.backbone.npy"):
+        assert np.isfinite(np.load(depth)).all()
+
+
+def test_demo_refuses_an_unknown_backbone_and_a_checkpoint_for_sgbm(tmp_path):
+    with pytest.raises(ConfigError, match="--backbone must be one of"):
+        demo.run_demo(tmp_path, smoke=True, backbone="psmnet")
+    with pytest.raises(ConfigError, match="--backbone-checkpoint applies to --backbone learned"):
+        demo.run_demo(tmp_path, smoke=True, backbone="sgbm", backbone_checkpoint="x")

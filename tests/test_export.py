@@ -14,6 +14,37 @@ from drjax.checkpoints import load_for_inference
 from test_infer import save_checkpoint
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
+# A DrStereo small enough to trace and compile in seconds (its search, 32 px, fits any width).
+TINY_BACKBONE = {"max_disparity": 32, "feature_widths": [8, 8], "hourglass_widths": [8, 8, 8, 8],
+                 "refine": True, "refine_width": 4}
+
+
+def write_tiny_backbone(folder, *, seed=0, model=TINY_BACKBONE):
+    """A DrStereo weights folder as learned.package_weights writes it, with random weights
+    (NumPy-filled from eval_shape: compiling model.init takes long on a busy CPU)."""
+    from flax import serialization
+
+    from drjax.backbones import learned
+    from drjax.tasks.backbone import build_model
+
+    net = build_model(model)
+    image = jax.ShapeDtypeStruct((1, 64, 64, 3), np.float32)
+    shapes = jax.eval_shape(lambda l, r: net.init(jax.random.key(0), l, r)["params"], image, image)
+    rng = np.random.default_rng(seed)
+
+    def draw(leaf):
+        fan_in = int(np.prod(leaf.shape[:-1])) if len(leaf.shape) > 1 else 100
+        return (rng.standard_normal(leaf.shape) / np.sqrt(fan_in)).astype(np.float32)
+
+    params = jax.tree.map(draw, shapes)
+    folder = pathlib.Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / learned.PARAMS_NAME).write_bytes(
+        serialization.msgpack_serialize(serialization.to_state_dict(params)))
+    (folder / learned.MANIFEST_NAME).write_text(json.dumps(
+        {"architecture": learned.ARCHITECTURE, "model": dict(model),
+         "num_parameters": int(sum(np.size(v) for v in jax.tree.leaves(params)))}, indent=2))
+    return folder
 
 
 @pytest.fixture(scope="module")
@@ -23,6 +54,46 @@ def artifact(tmp_path_factory):
     out = root / "refiner.jax"
     assert cli.main(["export", "--checkpoint", str(checkpoint), "--out", str(out)]) == 0
     return checkpoint, out
+
+
+@pytest.fixture(scope="module")
+def backbone_artifact(artifact, tmp_path_factory):
+    checkpoint, _ = artifact
+    root = tmp_path_factory.mktemp("export_backbone")
+    weights = write_tiny_backbone(root / "weights", seed=1)
+    out = root / "pair_to_depth.jax"
+    assert cli.main(["export", "--checkpoint", str(checkpoint), "--out", str(out),
+                     "--platforms", "cpu", "--with-backbone",
+                     "--backbone-checkpoint", str(weights)]) == 0
+    return checkpoint, weights, out
+
+
+def _pair_inputs(batch, height, width, seed=0):
+    """A textured uint8 pair (the right view shifted by 6 px) and per-image calibration."""
+    rng = np.random.default_rng(seed)
+    texture = rng.integers(0, 256, (batch, height, width + 6, 3), dtype=np.uint8)
+    return dict(left=texture[:, :, 6:], right=np.ascontiguousarray(texture[:, :, :-6]),
+                focal=np.linspace(500, 800, batch).astype(np.float32),
+                baseline=np.full(batch, 0.3, np.float32),
+                doffs=np.linspace(0, 2, batch).astype(np.float32))
+
+
+def _live_backbone_then_refiner(checkpoint, weights, inputs):
+    """What drjax infer does with the learned backbone: LearnedBackbone per pair, then the
+    refiner on the pair scaled to [0, 1]."""
+    from drjax.backbones import make_backbone
+
+    backbone = make_backbone("learned", checkpoint=weights)
+    pairs = [backbone(left, right) for left, right in zip(inputs["left"], inputs["right"],
+                                                          strict=True)]
+    disparity = np.stack([d for d, _ in pairs])
+    valid = np.stack([v for _, v in pairs]).astype(np.float32)
+    model, params, _ = load_for_inference(checkpoint)
+    depth = jax.jit(model.apply)(
+        {"params": params}, inputs["left"] / np.float32(255), inputs["right"] / np.float32(255),
+        disparity, inputs["focal"], inputs["baseline"], inputs["doffs"],
+        backbone_valid=valid)["depth"]
+    return np.asarray(depth), disparity, valid
 
 
 def _inputs(batch, height, width, seed=0):
@@ -47,6 +118,7 @@ def test_manifest_describes_the_function(artifact):
     _, out = artifact
     manifest = json.loads(export.manifest_path(out).read_text())
     assert manifest["input_order"] == list(export.INPUT_NAMES)
+    assert manifest["includes_backbone"] is False and "backbone" not in manifest
     assert manifest["platforms"] == ["cpu", "cuda", "tpu"]
     assert manifest["model"]["features"] == [8, 16]
     assert manifest["size_multiple"] in (1, 2)
@@ -71,11 +143,13 @@ def test_exported_function_matches_live_inference_at_a_new_size(artifact):
     np.testing.assert_allclose(np.asarray(one)[0], np.asarray(live)[0], rtol=1e-5, atol=1e-5)
 
 
-def test_loader_runs_without_drjax(artifact, tmp_path):
-    _, out = artifact
+@pytest.mark.parametrize("which", ["artifact", "backbone_artifact"])
+def test_loader_runs_without_drjax(which, request, tmp_path):
+    out = request.getfixturevalue(which)[-1]
     refine = export.load_exported(out)
     height, width = _new_size(refine.manifest["size_multiple"])
-    inputs = _inputs(2, height, width, seed=5)
+    inputs = (_pair_inputs(2, height, width, seed=5) if which == "backbone_artifact"
+              else _inputs(2, height, width, seed=5))
     np.savez(tmp_path / "inputs.npz", **inputs)
     np.save(tmp_path / "expected.npy", np.asarray(refine(**inputs)))
     script = f"""
@@ -110,3 +184,66 @@ def test_truncated_artifact_and_bad_destination(artifact, tmp_path, capsys):
     rc = cli.main(["export", "--checkpoint", str(checkpoint), "--out",
                    str(tmp_path / "missing" / "f.jax")])
     assert rc == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_manifest_records_the_backbone(backbone_artifact):
+    checkpoint, weights, out = backbone_artifact
+    manifest = json.loads(export.manifest_path(out).read_text())
+    assert manifest["includes_backbone"] is True
+    assert manifest["input_order"] == list(export.PAIR_INPUT_NAMES) == list(manifest["inputs"])
+    assert manifest["platforms"] == ["cpu"]
+    backbone = manifest["backbone"]
+    assert backbone["architecture"] == "DrStereo"
+    assert backbone["model"] == TINY_BACKBONE
+    assert backbone["checkpoint"] == backbone["weights"] == str(weights.absolute())
+    assert backbone["max_disparity"] == 32.0
+    assert manifest["model"]["features"] == [8, 16]  # the refiner's, as without the backbone
+    assert manifest["checkpoint"] == str(checkpoint.absolute())
+    assert manifest["min_size"] == [32, 32] and manifest["size_multiple"] in (1, 32)
+    assert "refiner_trained_on_backbone" in manifest
+
+
+@pytest.mark.parametrize("batch, size", [(2, (37, 53)), (1, (64, 100))])
+def test_with_backbone_matches_live_backbone_then_refiner(backbone_artifact, batch, size):
+    checkpoint, weights, out = backbone_artifact
+    refine = export.load_exported(out)
+    multiple = refine.manifest["size_multiple"]
+    height, width = (-(-n // multiple) * multiple for n in size)  # sizes the export never saw
+    inputs = _pair_inputs(batch, height, width, seed=batch)
+    live, disparity, valid = _live_backbone_then_refiner(checkpoint, weights, inputs)
+    assert np.ptp(disparity) > 1.0 and 0 < valid.mean() < 1  # the backbone really varies
+    exported = np.asarray(refine(**inputs))
+    assert exported.shape == (batch, height, width)
+    np.testing.assert_allclose(exported, live, rtol=1e-4, atol=1e-4)
+    as_float = {**inputs, "left": inputs["left"] / np.float32(255),
+                "right": inputs["right"] / np.float32(255)}
+    np.testing.assert_allclose(np.asarray(refine(**as_float)), exported, rtol=1e-6, atol=1e-6)
+
+
+def test_with_backbone_refuses_small_images_and_stray_options(backbone_artifact, tmp_path,
+                                                              capsys, monkeypatch):
+    checkpoint, weights, out = backbone_artifact
+    refine = export.load_exported(out)
+    small = _pair_inputs(1, 32, 64)
+    small["left"], small["right"] = small["left"][:, :20], small["right"][:, :20]
+    with pytest.raises(ValueError, match="at least 32x32"):
+        refine(**small)
+    rc = cli.main(["export", "--checkpoint", str(checkpoint), "--out", str(tmp_path / "f.jax"),
+                   "--backbone-checkpoint", str(weights)])
+    assert rc == 2 and "only with --with-backbone" in capsys.readouterr().err
+    from drjax.backbones import learned
+
+    monkeypatch.setattr(learned, "WEIGHTS_DIR", tmp_path / "no_weights")
+    learned.load.cache_clear()
+    rc = cli.main(["export", "--checkpoint", str(checkpoint), "--out", str(tmp_path / "f.jax"),
+                   "--with-backbone"])
+    assert rc == 2 and "--backbone-checkpoint DIR" in capsys.readouterr().err
+    assert not (tmp_path / "f.jax").exists()
+
+
+def test_backbone_min_size_keeps_the_search_inside_the_padded_width():
+    from drjax.backbones.stereo_net import DrStereo
+
+    assert export.backbone_min_size(DrStereo(max_disparity=32)) == (32, 32)
+    # 48 shifts at 1/4: the padded width 32 * ceil(W / 32) must reach 192, so W > 160.
+    assert export.backbone_min_size(DrStereo(max_disparity=192)) == (32, 161)

@@ -20,7 +20,7 @@ import numpy as np
 
 from drjax.backbones.fill import MIN_DISPARITY, fill_invalid_along_rows
 
-__all__ = ["Backbone", "MIN_DISPARITY", "fill_invalid_along_rows", "make_backbone"]
+__all__ = ["BACKBONES", "Backbone", "MIN_DISPARITY", "fill_invalid_along_rows", "make_backbone"]
 
 
 @runtime_checkable
@@ -32,8 +32,24 @@ class Backbone(Protocol):
     ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-def make_backbone(name: str, *, backbone_dir=None, **options):
-    """The backbone called `name` ("sgbm" or "files") with its options."""
+BACKBONES = ("sgbm", "files", "learned")
+
+
+def make_backbone(name: str, *, backbone_dir=None, checkpoint=None, **options):
+    """The backbone called `name` with its options.
+
+    "sgbm": OpenCV's semi-global matching; "files": disparities precomputed by another network
+    (`backbone_dir`); "learned": drjax's own stereo network, DrStereo, with the weights in
+    `checkpoint` (a weights folder or a backbone training workdir; None = the shipped weights).
+    """
+    if name == "learned":
+        from drjax.backbones.learned import LearnedBackbone
+
+        if options:
+            raise ValueError(f"backbone 'learned' takes no options {sorted(options)}")
+        return LearnedBackbone(checkpoint)
+    if checkpoint is not None:
+        raise ValueError(f"--backbone-checkpoint applies to backbone 'learned', not {name!r}")
     if name == "sgbm":
         from drjax.backbones.sgbm import SGBMBackbone
 
@@ -46,7 +62,7 @@ def make_backbone(name: str, *, backbone_dir=None, **options):
                 "backbone 'files' needs --backbone-dir (the folder of disparity files)"
             )
         return FilesBackbone(backbone_dir, **options)
-    raise ValueError(f"unknown backbone {name!r}; choose 'sgbm' or 'files'")
+    raise ValueError(f"unknown backbone {name!r}; choose one of {', '.join(BACKBONES)}")
 
 
 def run_backbone(backbone, example) -> tuple[np.ndarray, np.ndarray]:

@@ -1,7 +1,8 @@
 """One benchmark worker process: one framework, one workload, driven over stdin/stdout.
 
 Run by path (`python .../worker.py --framework pytorch ...`) so that the PyTorch worker never
-imports drjax or jax and its peak memory is PyTorch's alone. Protocol, one line each way:
+imports drjax or jax and its peak memory is PyTorch's alone. The backbone task has its own
+"frameworks", sgbm and learned (backbone_side), one pair per call. Protocol, one line each way:
   harness -> worker: "run N" (time N calls), "stats", "quit"
   worker -> harness: "@@bench {json}" lines; anything else on stdout is ignored.
 """
@@ -56,20 +57,37 @@ def send(message: dict) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--framework", choices=("drjax", "pytorch"), required=True)
-    parser.add_argument("--task", choices=("train", "infer", "refiner", "peak"), required=True)
+    parser.add_argument("--framework", choices=("drjax", "pytorch", "sgbm", "learned"),
+                        required=True)
+    parser.add_argument("--task", choices=("train", "infer", "refiner", "peak", "backbone"),
+                        required=True)
     parser.add_argument("--batch", type=int, required=True)
     parser.add_argument("--height", type=int, required=True)
     parser.add_argument("--width", type=int, required=True)
     parser.add_argument("--features", type=int, nargs="+", default=None)
+    parser.add_argument("--checkpoint", default=None,
+                        help="learned backbone: weights folder or workdir (default: shipped)")
+    parser.add_argument("--num-disparities", type=int, default=192, help="sgbm: search range")
     args = parser.parse_args(argv)
+    if (args.task == "backbone") != (args.framework in ("sgbm", "learned")):
+        parser.error("the backbone task runs with --framework sgbm or learned, and only it")
 
     start = time.perf_counter()
     if __package__:
         from . import workload as wl
     else:
         import workload as wl
-    if args.framework == "pytorch":
+    backbone_options = {}
+    if args.task == "backbone":
+        if __package__:
+            from . import backbone_side as side_module
+        else:
+            side_module = __import__("backbone_side")
+        side_class = {"sgbm": side_module.SGBMSide, "learned": side_module.LearnedSide}[
+            args.framework]
+        backbone_options = {"checkpoint": args.checkpoint,
+                            "num_disparities": args.num_disparities}
+    elif args.framework == "pytorch":
         side_module = __import__("torch_twin") if not __package__ else None
         if side_module is None:
             from . import torch_twin as side_module
@@ -83,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
 
     features = tuple(args.features) if args.features else wl.FEATURES
     workload = wl.Workload(args.task, args.batch, args.height, args.width, features)
-    side = side_class(workload)
+    side = side_class(workload, **backbone_options)
     rss_before_setup = current_rss_bytes()
     side.setup()
     # From here on the peak covers only the timed calls: what one step needs once compiled and

@@ -9,8 +9,15 @@ def configure(parser):
     parser.add_argument("--minutes", type=float, default=9.0,
                         help="wall-clock budget; more minutes buy more data and training "
                              "(default: 9, about 10 in all on 2 CPU cores)")
+    parser.add_argument("--backbone", choices=("learned", "sgbm"), default="learned",
+                        help="learned: drjax's stereo network with its shipped weights "
+                        "(default); sgbm: OpenCV's semi-global matching")
+    parser.add_argument("--backbone-checkpoint", default=None,
+                        help="--backbone learned: other weights (a weights folder or a backbone "
+                        "training workdir)")
     parser.add_argument("--config", default=None,
-                        help="config file or configs/ name (default: configs/synthetic.py)")
+                        help="config file or configs/ name (default: configs/synthetic_paper.py "
+                        "on the learned backbone, configs/synthetic.py on sgbm)")
     parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                         help="config override, e.g. --override train.batch_size=4 (repeatable)")
     parser.add_argument("--smoke", action="store_true",
@@ -21,6 +28,7 @@ def run(args) -> int:
     from drjax import demo
 
     result = demo.run_demo(args.out, minutes=args.minutes, smoke=args.smoke, config=args.config,
-                           overrides=args.override)
+                           overrides=args.override, backbone=args.backbone,
+                           backbone_checkpoint=args.backbone_checkpoint)
     print(result["text"])
     return 0

@@ -19,8 +19,12 @@ def configure(parser):
     calib.add_argument("--doffs", type=float, default=0.0, help="principal-point offset, pixels")
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--disparity", help="glob of backbone disparity maps (.pfm, .npy, KITTI .png)")
-    source.add_argument("--backbone", choices=["sgbm"], default=None,
-                        help="compute the backbone disparity (default when --disparity is absent)")
+    source.add_argument("--backbone", choices=["sgbm", "learned"], default=None,
+                        help="compute the backbone disparity (default when --disparity is "
+                        "absent: the backbone the checkpoint was trained on, else sgbm)")
+    parser.add_argument("--backbone-checkpoint", default=None,
+                        help="--backbone learned: a weights folder or backbone training workdir "
+                        "(default: the one the refiner was trained on, else the shipped weights)")
     parser.add_argument("--max-disparity", type=int, default=None,
                         help="SGBM search range in pixels (default: the calibration's ndisp or 128)")
     parser.add_argument("--out", required=True, help="output folder (created if missing)")
@@ -53,6 +57,44 @@ def _camera(args):
                             max_disparity=args.max_disparity)
 
 
+def choose_backbone(args, warn=None):
+    """The backbone callable for pairs without a disparity file (None: SGBM sized per pair).
+
+    Without --backbone it is the one recorded in the refiner checkpoint; a backbone other than
+    the recorded one is used as asked, with one warning naming both.
+    """
+    from drjax import checkpoints
+    from drjax.backbones import make_backbone
+
+    warn = warn or (lambda text: print(f"drjax infer: warning: {text}", file=sys.stderr))
+    record = checkpoints.read_backbone_record(args.checkpoint) or {}
+    recorded = record.get("name")
+    if args.backbone_checkpoint is not None and args.disparity:
+        raise ValueError("--backbone-checkpoint applies to --backbone learned, not --disparity")
+    if args.disparity:
+        chosen, checkpoint = "files", None
+    else:
+        chosen = args.backbone or (recorded if recorded in ("sgbm", "learned") else "sgbm")
+        checkpoint = args.backbone_checkpoint
+        if chosen == "learned" and checkpoint is None and recorded == "learned":
+            checkpoint = record.get("checkpoint")
+        if args.backbone_checkpoint is not None and chosen != "learned":
+            raise ValueError("--backbone-checkpoint only applies to --backbone learned")
+    if recorded and (chosen != recorded or (chosen == "learned"
+                                            and checkpoint != record.get("checkpoint"))):
+        def describe(name, weights):
+            return f"{name!r}" + (f" ({weights or 'shipped weights'})" if name == "learned" else "")
+
+        warn(f"the refiner in {args.checkpoint} was trained on backbone "
+             f"{describe(recorded, record.get('checkpoint'))}; running it on "
+             f"{describe(chosen, checkpoint)} as asked")
+    if chosen == "learned":
+        return make_backbone("learned", checkpoint=checkpoint)
+    if chosen == "sgbm" and args.max_disparity:
+        return make_backbone("sgbm", num_disparities=-(-args.max_disparity // 16) * 16)
+    return None
+
+
 def run(args) -> int:
     from tqdm import tqdm
 
@@ -68,11 +110,7 @@ def run(args) -> int:
 
     model, params, _ = load_for_inference(args.checkpoint)
     refiner = infer.BatchRefiner(model, params, batch_size=args.batch_size)
-    backbone = None
-    if args.max_disparity:
-        from drjax.backbones import make_backbone
-
-        backbone = make_backbone("sgbm", num_disparities=-(-args.max_disparity // 16) * 16)
+    backbone = choose_backbone(args)
     with tqdm(total=len(pairs), unit="pair", desc="drjax infer", disable=None,
               file=sys.stderr) as bar:
         report = infer.infer_files(

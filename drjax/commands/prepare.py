@@ -8,7 +8,13 @@ def configure(parser):
         "--source", required=True, choices=SOURCES, help="where the pairs come from"
     )
     parser.add_argument("--root", help="the source's folder (all sources but synthetic)")
-    parser.add_argument("--backbone", default="sgbm", choices=("sgbm", "files"))
+    parser.add_argument("--backbone", default="sgbm", choices=("sgbm", "files", "learned"),
+                        help="sgbm: OpenCV SGBM; files: precomputed disparities (--backbone-dir);"
+                        " learned: drjax's stereo network (shipped weights unless "
+                        "--backbone-checkpoint)")
+    parser.add_argument("--backbone-checkpoint", default=None,
+                        help="--backbone learned: a weights folder or a backbone training "
+                        "workdir (default: the weights shipped with drjax)")
     parser.add_argument(
         "--backbone-dir", help="folder of precomputed disparities (--backbone files)"
     )
@@ -79,8 +85,12 @@ def run(args) -> int:
             "block_size": args.block_size,
             "mode": args.sgbm_mode,
         }
+    elif args.backbone == "learned":
+        backbone_options = {"checkpoint": args.backbone_checkpoint}
     else:
         backbone_options = {"max_disparity": args.max_disparity}
+    if args.backbone_checkpoint is not None and args.backbone != "learned":
+        raise ValueError("--backbone-checkpoint only applies to --backbone learned")
     options = dict(
         focal=args.focal, baseline=args.baseline, doffs=args.doffs, mask=args.mask, sky=args.sky
     )

@@ -180,7 +180,8 @@ def prepare_dataset(
     Args:
       source: one of drjax.data.readers.SOURCES.
       data_dir: the data set folder to create (it holds dataset_info.json when complete).
-      backbone: "sgbm", "files", or a callable following the drjax.backbones protocol.
+      backbone: "sgbm", "files", "learned", or a callable following the drjax.backbones
+        protocol.
       root: the source's folder (all sources except synthetic).
       backbone_dir: the folder of disparity files for backbone "files".
       num_examples, height, width: size of a synthetic data set (also limits real ones to the
@@ -189,7 +190,8 @@ def prepare_dataset(
       num_folds, test_fraction: the deterministic k-fold assignment and held-out share.
       workers: processes that read and run the backbone (default: all cores).
       overwrite: replace an existing prepared data set.
-      backbone_options: keyword options of the backbone (e.g. num_disparities for sgbm).
+      backbone_options: keyword options of the backbone (e.g. num_disparities for sgbm,
+        checkpoint for learned: a weights folder or training workdir; None = shipped weights).
       runner: "local" (a process pool) or "beam" (TFDS's Apache Beam path; extra drjax[beam]).
       beam_options: Beam pipeline flags (default: DirectRunner, `workers` processes).
       **options: the reader's options (e.g. focal, baseline, mask, left_glob, calib).
@@ -238,10 +240,14 @@ def prepare_dataset(
     by_split = {k: v for k, v in by_split.items() if v}
 
     workers = max(1, min(int(workers or os.cpu_count() or 1), len(assignment)))
+    if getattr(probe, "single_process", False):
+        workers = 1  # a network backbone already uses every core; processes would fight
     metadata = {
         "source": source,
         "root": None if root is None else str(root),
         "backbone": backbone_name,
+        "backbone_checkpoint": (None if callable(backbone) else
+                                _jsonable_path((backbone_options or {}).get("checkpoint"))),
         "max_disparity": float(probe.max_disparity),
         "num_folds": int(num_folds),
         "test_fraction": float(test_fraction),
@@ -271,6 +277,10 @@ def prepare_dataset(
     finally:
         shutil.rmtree(temp, ignore_errors=True)
     return target
+
+
+def _jsonable_path(value):
+    return None if value is None else str(pathlib.Path(value).expanduser().absolute())
 
 
 def _jax_backend_running() -> bool:

@@ -1,0 +1,209 @@
+"""The learned backbone: DrStereo with weights, behind the Backbone protocol.
+
+Weights come from one of three places:
+- None: the weights shipped inside the package (drjax/backbones/weights/), trained on the
+  synthetic world by `bash launch/train_backbone.sh` (the manifest beside them says how);
+- a weights folder (manifest.json + params.msgpack), as `package_weights` writes it;
+- a training workdir of `drjax train --config configs/backbone_synthetic.py` (its latest
+  Orbax checkpoint).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import pathlib
+
+import numpy as np
+
+from drjax.errors import CheckpointError, InputError
+
+WEIGHTS_DIR = pathlib.Path(__file__).parent / "weights"
+MANIFEST_NAME = "manifest.json"
+PARAMS_NAME = "params.msgpack"
+ARCHITECTURE = "DrStereo"
+REINSTALL_HINT = ("reinstall drjax (pip install --force-reinstall drjax) or retrain the weights "
+                  "with `bash launch/train_backbone.sh`")
+
+
+def _read_manifest(folder: pathlib.Path) -> dict:
+    path = folder / MANIFEST_NAME
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise CheckpointError(f"{path}: unreadable backbone manifest ({err})") from err
+    if manifest.get("architecture") != ARCHITECTURE or "model" not in manifest:
+        raise CheckpointError(
+            f"{path}: not a {ARCHITECTURE} backbone (architecture "
+            f"{manifest.get('architecture')!r}); a learned backbone needs DrStereo weights")
+    return manifest
+
+
+def _template(model):
+    """The parameter tree of `model` (shapes only matter), for checking and restoring."""
+    import jax
+    import jax.numpy as jnp
+
+    size = (1, 64, 64, 3)
+    shapes = jax.eval_shape(lambda: model.init(jax.random.key(0), jnp.zeros(size),
+                                               jnp.zeros(size))["params"])
+    return jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+
+
+def _load_weights_folder(folder: pathlib.Path):
+    from flax import serialization
+
+    from drjax.tasks.backbone import build_model
+
+    manifest = _read_manifest(folder)
+    model = build_model(manifest["model"])
+    path = folder / PARAMS_NAME
+    try:
+        raw = serialization.msgpack_restore(path.read_bytes())
+        params = serialization.from_state_dict(_template(model), raw)
+    except OSError as err:
+        raise CheckpointError(f"{path}: cannot read the backbone weights ({err})") from err
+    except Exception as err:  # msgpack / tree-structure errors: wrong or damaged file
+        raise CheckpointError(f"{path}: weights do not fit the {ARCHITECTURE} its manifest "
+                              f"describes ({type(err).__name__}: {str(err)[:160]})") from err
+    _require_same_shapes(params, _template(model), path)
+    return model, params, manifest
+
+
+def _require_same_shapes(params, template, where) -> None:
+    import jax
+
+    got = jax.tree.map(np.shape, params)
+    want = jax.tree.map(np.shape, template)
+    if got != want:
+        raise CheckpointError(f"{where}: weights have other shapes than the {ARCHITECTURE} its "
+                              "config describes (a checkpoint of another architecture?)")
+
+
+def _load_workdir(workdir: pathlib.Path):
+    from drjax import checkpoints, tasks
+
+    saved = checkpoints.read_config(workdir)
+    if tasks.task_name(saved) != "backbone":
+        raise CheckpointError(
+            f"{workdir}: holds a checkpoint of task {tasks.task_name(saved)!r}, not a learned "
+            "stereo backbone (train one with configs/backbone_synthetic.py)")
+    model, params, config = checkpoints.load_for_inference(workdir)
+    manifest = {"architecture": ARCHITECTURE, "model": config.model.to_dict(),
+                "source": str(workdir)}
+    return model, params, manifest
+
+
+@functools.lru_cache(maxsize=4)
+def load(checkpoint: str | None = None):
+    """(DrStereo module, params, manifest) from `checkpoint` (None = the shipped weights)."""
+    if checkpoint is None:
+        if not (WEIGHTS_DIR / MANIFEST_NAME).is_file() or not (WEIGHTS_DIR / PARAMS_NAME).is_file():
+            raise CheckpointError(f"{WEIGHTS_DIR}: the shipped learned-backbone weights are "
+                                  f"missing (a broken install); {REINSTALL_HINT}")
+        return _load_weights_folder(WEIGHTS_DIR)
+    path = pathlib.Path(checkpoint).expanduser()
+    if not path.exists():
+        raise InputError("backbone checkpoint not found", path)
+    if (path / MANIFEST_NAME).is_file():
+        return _load_weights_folder(path)
+    if (path / "config.json").is_file():
+        return _load_workdir(path)
+    raise CheckpointError(f"{path}: neither a backbone weights folder ({MANIFEST_NAME}) nor a "
+                          "training workdir (config.json)")
+
+
+@functools.lru_cache(maxsize=4)
+def _predict_fn(model):
+    import jax
+
+    @jax.jit
+    def predict(params, left, right):
+        return model.apply({"params": params}, left, right)["disparity"]
+
+    return predict
+
+
+def predict_disparity(model, params, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Disparity (B, H, W) float32 px of DrStereo on (B, H, W, 3) uint8 or [0, 1] float pairs."""
+    scale = 255.0 if np.asarray(left).dtype == np.uint8 else 1.0
+    left = np.asarray(left, np.float32) / scale
+    right = np.asarray(right, np.float32) / scale
+    return np.asarray(_predict_fn(model)(params, left, right))
+
+
+class LearnedBackbone:
+    """DrStereo as a drjax backbone: backbone(left, right, calibration) -> (disparity, valid).
+
+    disparity is (H, W) float32 px, clamped to >= MIN_DISPARITY (depth finite everywhere);
+    backbone_valid is 1 where the match lies inside the right image (x - d >= 0) and below
+    max_disparity. The network uses every core, so `drjax prepare` runs it in one process.
+    """
+
+    name = "learned"
+    single_process = True
+
+    def __init__(self, checkpoint=None):
+        self.checkpoint = None if checkpoint is None else str(checkpoint)
+        self.model, self.params, self.manifest = load(self.checkpoint)
+
+    def __getstate__(self):  # worker processes reload the weights instead of pickling them
+        return {"checkpoint": self.checkpoint}
+
+    def __setstate__(self, state):
+        self.__init__(state["checkpoint"])
+
+    @property
+    def max_disparity(self) -> float:
+        return float(self.model.max_disparity)
+
+    def describe(self) -> dict:
+        """What a prepared data set or a refiner checkpoint records about this backbone."""
+        return {"name": self.name, "checkpoint": self.checkpoint,
+                "max_disparity": self.max_disparity}
+
+    def __call__(self, left, right, calibration=None):
+        from drjax.backbones.fill import MIN_DISPARITY
+        from drjax.backbones.stereo_net import MIN_SIZE
+
+        left, right = np.asarray(left), np.asarray(right)
+        if left.shape != right.shape or left.ndim != 3 or left.shape[-1] != 3:
+            raise ValueError(f"the learned backbone needs two (H, W, 3) images of one size, got "
+                             f"{left.shape} and {right.shape}")
+        height, width = left.shape[:2]
+        if height < MIN_SIZE or width < MIN_SIZE:
+            raise ValueError(f"the learned backbone needs images of at least {MIN_SIZE}x"
+                             f"{MIN_SIZE} pixels, got {height}x{width}")
+        disparity = predict_disparity(self.model, self.params, left[None], right[None])[0]
+        if not np.all(np.isfinite(disparity)):
+            raise ValueError("the learned backbone produced a non-finite disparity (damaged "
+                             f"weights? {REINSTALL_HINT})")
+        columns = np.arange(width, dtype=np.float32)[None, :]
+        valid = (columns - disparity >= 0) & (disparity < self.max_disparity)
+        return np.maximum(disparity, MIN_DISPARITY).astype(np.float32), valid.astype(np.uint8)
+
+
+def package_weights(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
+    """Writes the latest checkpoint of a backbone training `workdir` as a weights folder
+    (params.msgpack + manifest.json with the model config, step and `extra`) in `out_dir`."""
+    from flax import serialization
+
+    from drjax import checkpoints
+    from drjax.data.formats import atomic_write_bytes
+
+    model, params, manifest = _load_workdir(pathlib.Path(workdir))
+    saved = checkpoints.read_config(workdir)
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    import jax
+
+    host = jax.tree.map(np.asarray, params)
+    atomic_write_bytes(out / PARAMS_NAME, serialization.msgpack_serialize(
+        serialization.to_state_dict(host)))
+    manifest = {"architecture": ARCHITECTURE, "model": saved.model.to_dict(),
+                "config": saved.to_dict(),
+                "num_parameters": int(sum(np.size(v) for v in jax.tree.leaves(host))),
+                **(extra or {})}
+    atomic_write_bytes(out / MANIFEST_NAME,
+                       json.dumps(manifest, indent=2, sort_keys=True, default=list).encode())
+    return out

@@ -1,0 +1,83 @@
+"""How good a backbone is: disparity and depth metrics of the learned backbone beside the
+prepared data set's own backbone (e.g. SGBM), on the same pixels, image by image.
+
+Protocol (the demo's): per-image means over pixels with ground truth, depth <= max_depth metres
+and true disparity below the data set's backbone max disparity; EPE in pixels, D1-1px / D1-3px
+as fractions, depth error in metres. Timings are wall-clock seconds per pair of the learned
+backbone on this machine (compilation excluded).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+
+from drjax import geometry, metrics
+
+METRICS = ("depth_error", "epe", "d1_1px", "d1_3px")
+
+
+def _image_metrics(disparity, example, mask) -> dict[str, float]:
+    camera = {k: float(np.asarray(example[k])) for k in ("focal", "baseline", "doffs")}
+    depth = np.asarray(geometry.disparity_to_depth(np.maximum(disparity, 1e-3), **camera))
+    gt = np.asarray(example["disparity_gt"], np.float32)
+    return {
+        "depth_error": float(metrics.depth_error(depth, example["depth_gt"], mask)),
+        "epe": float(metrics.end_point_error(disparity, gt, mask)),
+        "d1_1px": float(metrics.bad_pixel_rate(disparity, gt, mask, threshold=1.0)),
+        "d1_3px": float(metrics.bad_pixel_rate(disparity, gt, mask, threshold=3.0)),
+    }
+
+
+def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float = 100.0,
+                      reference: str = "reference", progress: bool = True) -> dict:
+    """Scores `backbone` (a drjax backbone callable) and the examples' own
+    "disparity_backbone" (named `reference`) on full-size prepared examples.
+
+    Returns:
+      {"rows": [{"id", "num_pixels", "learned": {metric}, reference: {metric}, "seconds"}],
+       "learned": {metric: mean}, reference: {metric: mean}, "num_images": N,
+       "seconds_per_pair": median, "protocol": {...}}; images without counted pixels are listed
+      and left out of the means.
+    """
+    from tqdm import tqdm
+
+    from drjax.evaluate import evaluation_mask_for
+
+    rows = []
+    for example in tqdm(examples, desc="backbones", unit="img", disable=None if progress else True):
+        mask, used = evaluation_mask_for(example, max_depth=max_depth, max_disparity=None)
+        started = time.perf_counter()
+        disparity, _ = backbone(np.asarray(example["left"]), np.asarray(example["right"]), None)
+        seconds = time.perf_counter() - started
+        name = example["id"].decode() if isinstance(example["id"], bytes) else str(example["id"])
+        rows.append({
+            "id": name, "num_pixels": int(mask.sum()), "max_disparity": used,
+            "seconds": seconds,
+            "learned": _image_metrics(np.asarray(disparity, np.float32), example, mask),
+            reference: _image_metrics(np.asarray(example["disparity_backbone"], np.float32),
+                                      example, mask),
+        })
+    counted = [row for row in rows if row["num_pixels"] > 0]
+    result = {"rows": rows, "num_images": len(counted),
+              "protocol": {"max_depth": float(max_depth), "per_image_means": True}}
+    for method in ("learned", reference):
+        result[method] = {m: float(np.mean([row[method][m] for row in counted])) if counted
+                          else float("nan") for m in METRICS}
+    # The first call compiles the network for the image size; later calls are the speed.
+    steady = [row["seconds"] for row in rows[1:]] or [row["seconds"] for row in rows]
+    result["seconds_per_pair"] = float(np.median(steady)) if steady else float("nan")
+    return result
+
+
+def markdown(result: Mapping, *, reference: str = "reference", title: str = "") -> str:
+    """A table: one row per backbone, EPE, D1-1px, D1-3px (percent) and depth error."""
+    lines = [f"**{title}**", ""] if title else []
+    lines += ["| Backbone | EPE (px) | D1-1px | D1-3px | depth error (m) |", "|---|---|---|---|---|"]
+    for method, label in (("learned", "learned (DrStereo)"), (reference, reference)):
+        values = result[method]
+        lines.append(f"| {label} | {values['epe']:.3f} | {100 * values['d1_1px']:.1f} % | "
+                     f"{100 * values['d1_3px']:.1f} % | {values['depth_error']:.3f} |")
+    return "\n".join(lines) + "\n"

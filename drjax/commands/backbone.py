@@ -1,0 +1,122 @@
+"""`drjax backbone {evaluate,package}`: score the learned backbone beside SGBM, and turn a
+backbone training run into a weights folder (what drjax ships in drjax/backbones/weights/)."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+
+def configure(parser):
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    evaluate = sub.add_parser(
+        "evaluate", help="EPE, D1 and depth error of the learned backbone beside SGBM",
+        description="Prepares the demo's synthetic set (seed 0, SGBM disparities) and scores the "
+        "learned backbone on its held-out split beside SGBM; optionally the Middlebury scenes.")
+    evaluate.add_argument("--out", required=True, help="folder for data sets and the report")
+    evaluate.add_argument("--backbone-checkpoint", default=None,
+                          help="weights folder or training workdir (default: shipped weights)")
+    evaluate.add_argument("--num-examples", type=int, default=200)
+    evaluate.add_argument("--height", type=int, default=192)
+    evaluate.add_argument("--width", type=int, default=384)
+    evaluate.add_argument("--seed", type=int, default=0, help="synthetic data seed (the demo's)")
+    evaluate.add_argument("--max-depth", type=float, default=100.0)
+    evaluate.add_argument("--middlebury", metavar="DIR",
+                          help="Middlebury v2 scenes (e.g. shared/data/middlebury-v2)")
+    package = sub.add_parser(
+        "package", help="write a backbone training run as a weights folder with its manifest")
+    package.add_argument("--workdir", required=True, help="drjax train --workdir of the backbone")
+    package.add_argument("--out", required=True, help="weights folder to write")
+    package.add_argument("--evaluation", help="JSON from `drjax backbone evaluate` to record")
+    package.add_argument("--command", dest="made_by", help="the command that made the weights")
+    package.add_argument("--wall-seconds", type=float, help="training wall time to record")
+
+
+def _machine() -> str:
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                import os
+
+                return f"{line.split(':', 1)[1].strip()}, {os.cpu_count()} cores"
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
+
+
+def run_evaluate(args) -> dict:
+    from drjax.backbones import make_backbone, report
+    from drjax.data import pipeline
+    from drjax.evaluate import write_json, write_text_atomic
+    from drjax.experiments import _common
+
+    out = pathlib.Path(args.out)
+    backbone = make_backbone("learned", checkpoint=args.backbone_checkpoint)
+    data_dir = _common.prepare_once(
+        out / "data" / "synthetic", source="synthetic", num_examples=args.num_examples,
+        height=args.height, width=args.width, seed=args.seed, backbone="sgbm")
+    results = {"synthetic": report.compare_backbones(
+        backbone, pipeline.iterate_examples(data_dir, split="test"), max_depth=args.max_depth,
+        reference="sgbm")}
+    results["synthetic"]["data"] = {"seed": args.seed, "num_examples": args.num_examples,
+                                    "size": [args.height, args.width], "split": "test"}
+    text = report.markdown(results["synthetic"], reference="sgbm",
+                           title=f"Synthetic held-out split ({results['synthetic']['num_images']} "
+                           f"pairs {args.height}x{args.width}, depth <= {args.max_depth:g} m)")
+    if args.middlebury:
+        middlebury = _common.prepare_once(out / "data" / "middlebury", source="middlebury-v2",
+                                          root=str(args.middlebury), num_folds=4,
+                                          test_fraction=0.0, backbone="sgbm")
+        results["middlebury"] = report.compare_backbones(
+            backbone, pipeline.iterate_examples(middlebury, split="all"),
+            max_depth=args.max_depth, reference="sgbm")
+        text += "\n" + report.markdown(results["middlebury"], reference="sgbm",
+                                       title="Middlebury v2 scenes, zero-shot (mean of scenes)")
+        text += "\n| scene | EPE learned | EPE SGBM | D1-3px learned | D1-3px SGBM |\n"
+        text += "|---|---|---|---|---|\n"
+        for row in results["middlebury"]["rows"]:
+            text += (f"| {row['id']} | {row['learned']['epe']:.2f} | {row['sgbm']['epe']:.2f} | "
+                     f"{100 * row['learned']['d1_3px']:.1f} % | "
+                     f"{100 * row['sgbm']['d1_3px']:.1f} % |\n")
+    results["weights"] = args.backbone_checkpoint or "shipped"
+    results["machine"] = _machine()
+    write_json(out / "backbone_eval.json", results)
+    write_text_atomic(out / "backbone_eval.md", text)
+    print(text, end="")
+    return results
+
+
+def run_package(args) -> pathlib.Path:
+    from drjax import checkpoints
+    from drjax.backbones.learned import package_weights
+
+    config = checkpoints.read_config(args.workdir)
+    final = pathlib.Path(args.workdir) / "final_metrics.json"
+    extra = {
+        "made_by": args.made_by or f"drjax train --config configs/backbone_synthetic.py "
+                                   f"--workdir {args.workdir}",
+        "steps": int(config.train.steps),
+        "data_seed": int(config.seed),
+        "data": config.data.auto_prepare.to_dict() if not config.data.dir else config.data.dir,
+        "machine": _machine(),
+        "train_wall_seconds": args.wall_seconds,
+        "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None,
+    }
+    if args.evaluation:
+        evaluation = json.loads(pathlib.Path(args.evaluation).read_text())
+        extra["heldout"] = {
+            name: {k: v for k, v in part.items() if k != "rows"}
+            for name, part in evaluation.items() if isinstance(part, dict)}
+    path = package_weights(args.workdir, args.out, extra=extra)
+    print(f"wrote {path} (params.msgpack, manifest.json)")
+    return path
+
+
+def run(args) -> int:
+    if args.action == "evaluate":
+        run_evaluate(args)
+    else:
+        run_package(args)
+    return 0

@@ -1,0 +1,477 @@
+"""The learned stereo backbone: DrStereo's shapes and parts, its objectives, the "backbone" task,
+a short training run, and loading its weights (workdir, weights folder, and the errors)."""
+
+import json
+import pathlib
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import serialization
+
+from drjax import checkpoints
+from drjax.backbones import learned, make_backbone
+from drjax.backbones.fill import MIN_DISPARITY
+from drjax.backbones.objectives import (
+    coarse_target, photometric_augment, smooth_l1, stereo_loss, two_hot_cross_entropy)
+from drjax.backbones.stereo_net import (
+    DOWNSAMPLE, MIN_SIZE, DrStereo, convex_upsample, correlation_volume, soft_argmin)
+from drjax.configuration import load_config
+from drjax.data.prepare import prepare_dataset
+from drjax.errors import CheckpointError, ConfigError, DrjaxError, InputError
+from drjax.metrics_writer import read_jsonl
+from drjax.tasks import backbone as backbone_task
+from drjax.train import train_and_evaluate
+
+CONFIGS = pathlib.Path(__file__).resolve().parents[1] / "configs"
+TINY = dict(max_disparity=32, feature_widths=(8, 8), hourglass_widths=(8, 8, 8, 8),
+            refine_width=4)
+
+
+def tiny_model(**changes):
+    return DrStereo(**{**TINY, **changes})
+
+
+def random_params(model, seed=0):
+    """LeCun-normal kernels and zero biases shaped like `model`'s parameters, without compiling
+    model.init (seconds on a busy CPU)."""
+    zeros = jnp.zeros((1, MIN_SIZE, MIN_SIZE, 3))
+    shapes = jax.eval_shape(lambda: model.init(jax.random.key(0), zeros, zeros)["params"])
+    rng = np.random.default_rng(seed)
+
+    def draw(shape):
+        if len(shape.shape) < 2:
+            return np.zeros(shape.shape, np.float32)
+        fan_in = int(np.prod(shape.shape[:-1]))
+        return (rng.normal(size=shape.shape) / np.sqrt(fan_in)).astype(np.float32)
+
+    return jax.tree.map(draw, shapes)
+
+
+@pytest.fixture(scope="module")
+def tiny_params():
+    model = tiny_model()
+    return model, random_params(model)
+
+
+def shifted_pair(height, width, shift, seed=0):
+    """uint8 (H, W, 3) views of a random texture: left pixel x is right pixel x - shift."""
+    rng = np.random.default_rng(seed)
+    texture = rng.integers(0, 256, (height, width + shift, 3), dtype=np.uint8)
+    return texture[:, shift:].copy(), texture[:, :width].copy()
+
+
+# --- the network and its parts ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("height, width", [(64, 96), (45, 70)])
+def test_drstereo_output_shapes_for_any_size(tiny_params, height, width):
+    model, params = tiny_params
+    rng = np.random.default_rng(1)
+    left = rng.uniform(0, 1, (2, height, width, 3)).astype(np.float32)
+    right = np.roll(left, -3, axis=2)
+    out = model.apply({"params": params}, left, right)  # eager: the second size reuses kernels
+    coarse = (-(-height // DOWNSAMPLE), -(-width // DOWNSAMPLE))
+    assert out["disparity"].shape == (2, height, width)
+    assert out["cost_logits"].shape == (2, *coarse, TINY["max_disparity"] // DOWNSAMPLE)
+    assert out["disparity_coarse"].shape == (2, *coarse)
+    for value in out.values():
+        assert np.all(np.isfinite(np.asarray(value)))
+    assert np.all(np.asarray(out["disparity"]) >= 0)
+    # The coarse disparity is the soft-argmin of the logits, in input pixels.
+    np.testing.assert_allclose(out["disparity_coarse"],
+                               DOWNSAMPLE * soft_argmin(out["cost_logits"]), rtol=1e-5, atol=1e-5)
+    assert np.all(np.asarray(out["disparity_coarse"]) <= TINY["max_disparity"] - DOWNSAMPLE)
+
+
+def test_drstereo_refuses_small_inputs_and_bad_max_disparity(tiny_params):
+    model, params = tiny_params
+    small = jnp.zeros((1, 20, 64, 3))
+    with pytest.raises(ValueError, match=f"at least {MIN_SIZE}x{MIN_SIZE} pixels, got 20x64"):
+        model.apply({"params": params}, small, small)
+    zeros = jnp.zeros((1, 32, 32, 3))
+    with pytest.raises(ValueError, match="positive multiple of 4, got 30"):
+        tiny_model(max_disparity=30).init(jax.random.key(0), zeros, zeros)
+
+
+def test_drstereo_without_refinement_has_fewer_parameters(tiny_params):
+    _, params = tiny_params
+    zeros = jnp.zeros((1, 32, 32, 3))
+    plain = jax.eval_shape(
+        lambda: tiny_model(refine=False).init(jax.random.key(0), zeros, zeros)["params"])
+    count = lambda tree: sum(np.size(v) for v in jax.tree.leaves(tree))  # noqa: E731
+    assert 0 < count(plain) < count(params)
+
+
+@pytest.mark.parametrize("shift", [0, 3, 5])
+def test_correlation_volume_peaks_at_the_true_shift(shift):
+    rng = np.random.default_rng(shift)
+    left = rng.normal(size=(2, 6, 24, 16)).astype(np.float32)
+    right = np.roll(left, -shift, axis=2)  # right[x - shift] == left[x]
+    volume = np.asarray(correlation_volume(jnp.asarray(left), jnp.asarray(right), 8))
+    assert volume.shape == (2, 6, 24, 8)
+    interior = volume[:, :, shift:]
+    np.testing.assert_array_equal(np.argmax(interior, axis=-1), shift)
+    np.testing.assert_allclose(interior[..., shift], 1.0, atol=1e-4)  # cosine of equal vectors
+    assert np.all(np.abs(volume) <= 1.0 + 1e-5)
+    for d in range(8):
+        np.testing.assert_array_equal(volume[:, :, :d, d], 0.0)
+    assert np.all(volume[:, :, 8:, 7] != 0.0)
+
+
+def test_correlation_volume_wider_than_the_image_is_zero_beyond_it():
+    features = jnp.ones((1, 2, 3, 4))
+    volume = np.asarray(correlation_volume(features, features, 5))
+    assert volume.shape == (1, 2, 3, 5)
+    np.testing.assert_array_equal(volume[..., 3:], 0.0)
+    np.testing.assert_allclose(volume[0, 0, 2, :3], 1.0, atol=1e-4)
+
+
+def test_convex_upsample_of_a_constant_is_the_scaled_constant():
+    rng = np.random.default_rng(0)
+    coarse = jnp.full((2, 5, 7), 2.5)
+    mask = jnp.asarray(rng.normal(size=(2, 5, 7, 9 * 4 * 4)), jnp.float32)
+    fine = np.asarray(convex_upsample(coarse, mask, 4))
+    assert fine.shape == (2, 20, 28)
+    np.testing.assert_allclose(fine, 10.0, rtol=1e-5)
+    # A ramp stays within its neighbours' range (a convex mix, scaled).
+    ramp = jnp.broadcast_to(jnp.arange(7.0), (2, 5, 7))
+    fine = np.asarray(convex_upsample(ramp, mask, 4))
+    assert fine.min() >= 0.0 and fine.max() <= 4 * 6.0 + 1e-4
+
+
+def test_soft_argmin_of_a_sharp_peak_is_its_index():
+    logits = jnp.asarray([[0.0, 0.0, 100.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(soft_argmin(logits), [2.0, 1.5], atol=1e-4)
+
+
+# --- the objectives ----------------------------------------------------------------------------
+
+
+def test_smooth_l1_is_quadratic_then_linear():
+    np.testing.assert_allclose(smooth_l1(jnp.asarray([0.0, 0.5, -0.5, 2.0, -3.0])),
+                               [0.0, 0.125, 0.125, 1.5, 2.5])
+
+
+def test_two_hot_cross_entropy_prefers_the_two_neighbouring_bins():
+    bins, shape = 8, (2, 3, 4)
+    target = jnp.full(shape, 2.3)
+    valid = jnp.ones(shape)
+    two_hot = np.full(bins, 1e-6)
+    two_hot[2], two_hot[3] = 0.7, 0.3
+    good = jnp.broadcast_to(jnp.log(jnp.asarray(two_hot / two_hot.sum())), shape + (bins,))
+    uniform = jnp.zeros(shape + (bins,))
+    wrong = jnp.broadcast_to(jnp.log(jnp.asarray(np.roll(two_hot, 4))), shape + (bins,))
+    loss_good = float(two_hot_cross_entropy(good, target, valid))
+    loss_uniform = float(two_hot_cross_entropy(uniform, target, valid))
+    assert loss_uniform == pytest.approx(np.log(bins), rel=1e-5)
+    assert loss_good == pytest.approx(-(0.7 * np.log(0.7) + 0.3 * np.log(0.3)), abs=1e-3)
+    assert loss_good < loss_uniform < float(two_hot_cross_entropy(wrong, target, valid))
+
+    for k in (0, 3, bins - 1):  # exactly on a bin, the last one included
+        one_hot = 50.0 * jax.nn.one_hot(jnp.full(shape, k), bins)
+        assert float(two_hot_cross_entropy(one_hot, jnp.full(shape, float(k)), valid)) < 1e-6
+
+
+def test_two_hot_cross_entropy_drops_invalid_and_out_of_range_pixels():
+    logits = jnp.zeros((1, 1, 3, 4)).at[0, 0, 0, 1].set(50.0)
+    target = jnp.asarray([[[1.0, 9.0, -1.0]]])  # only the first pixel is in [0, 3]
+    assert float(two_hot_cross_entropy(logits, target, jnp.ones((1, 1, 3)))) < 1e-6
+    valid = jnp.asarray([[[0.0, 1.0, 1.0]]])
+    assert float(two_hot_cross_entropy(logits, target, valid)) == 0.0  # nothing scored
+
+
+def test_coarse_target_samples_centres_and_pads():
+    disparity = jnp.arange(8 * 12, dtype=jnp.float32).reshape(1, 8, 12)
+    target, valid = coarse_target(disparity, jnp.ones((1, 8, 12)), 4, (3, 4))
+    assert target.shape == valid.shape == (1, 3, 4)
+    np.testing.assert_allclose(target[0, :2, :3], disparity[0, 2::4, 2::4] / 4)
+    np.testing.assert_array_equal(valid[0, 2], 0.0)
+    np.testing.assert_array_equal(valid[0, :, 3], 0.0)
+    np.testing.assert_array_equal(valid[0, :2, :3], 1.0)
+
+
+def _loss_batch(height=16, width=24, doffs=2.0):
+    rng = np.random.default_rng(3)
+    disparity = rng.uniform(2.0, 20.0, (2, height, width)).astype(np.float32)
+    focal, baseline = np.array([100.0, 120.0], np.float32), np.array([0.5, 0.4], np.float32)
+    doffs = np.full((2,), doffs, np.float32)
+    depth = (focal * baseline)[:, None, None] / (disparity + doffs[:, None, None])
+    return dict(disparity_gt=jnp.asarray(disparity), depth_gt=jnp.asarray(depth),
+                focal=jnp.asarray(focal), baseline=jnp.asarray(baseline),
+                doffs=jnp.asarray(doffs))
+
+
+@pytest.mark.parametrize("loss_type", ["disparity", "depth"])
+def test_stereo_loss_is_zero_for_the_truth_and_positive_otherwise(loss_type):
+    batch = _loss_batch()
+    mask = jnp.ones((2, 16, 24), bool)
+    logits = jnp.zeros((2, 4, 6, 8))
+    exact = {"disparity": batch["disparity_gt"], "cost_logits": logits}
+    off = {"disparity": batch["disparity_gt"] + 3.0, "cost_logits": logits}
+    zero = float(stereo_loss(exact, batch, mask, loss_type=loss_type, ce_weight=0.0))
+    assert zero == pytest.approx(0.0, abs=1e-6)
+    main_off = float(stereo_loss(off, batch, mask, loss_type=loss_type, ce_weight=0.0))
+    assert main_off > 1e-3 and np.isfinite(main_off)
+    if loss_type == "disparity":
+        assert main_off == pytest.approx(2.5)  # smooth L1 of a 3 px error
+    with_ce = float(stereo_loss(exact, batch, mask, loss_type=loss_type))
+    # Uniform logits: the cross-entropy term is 0.1 * log(8).
+    assert with_ce == pytest.approx(0.1 * np.log(8), rel=1e-4)
+    # Masked-out errors do not count.
+    masked = float(stereo_loss(off, batch, jnp.zeros_like(mask), loss_type=loss_type))
+    assert masked == 0.0
+
+
+def test_depth_and_disparity_losses_differ_and_bad_loss_type_is_refused():
+    batch = _loss_batch()
+    mask = jnp.ones((2, 16, 24), bool)
+    off = {"disparity": batch["disparity_gt"] * 1.5, "cost_logits": jnp.zeros((2, 4, 6, 8))}
+    in_px = float(stereo_loss(off, batch, mask, loss_type="disparity", ce_weight=0.0))
+    in_m = float(stereo_loss(off, batch, mask, loss_type="depth", ce_weight=0.0))
+    assert in_px > 0 and in_m > 0 and abs(in_px - in_m) > 1e-3
+    with pytest.raises(ValueError, match="loss_type must be one of"):
+        stereo_loss(off, batch, mask, loss_type="inverse_depth")
+
+
+def test_photometric_augment():
+    rng = np.random.default_rng(0)
+    left = jnp.asarray(rng.uniform(0, 1, (2, 16, 24, 3)), jnp.float32)
+    right = jnp.asarray(rng.uniform(0, 1, (2, 16, 24, 3)), jnp.float32)
+    same_l, same_r = photometric_augment(jax.random.key(0), left, right, strength=0.0)
+    np.testing.assert_allclose(same_l, left, atol=1e-6)
+    np.testing.assert_allclose(same_r, right, atol=1e-6)
+    a_l, a_r = photometric_augment(jax.random.key(0), left, right, strength=1.0)
+    b_l, b_r = photometric_augment(jax.random.key(1), left, right, strength=1.0)
+    again_l, _ = photometric_augment(jax.random.key(0), left, right, strength=1.0)
+    for out in (a_l, a_r, b_l, b_r):
+        assert out.shape == left.shape
+        assert float(out.min()) >= 0.0 and float(out.max()) <= 1.0
+    assert float(jnp.mean(jnp.abs(a_l - left))) > 1e-2
+    assert float(jnp.mean(jnp.abs(a_r - right))) > 1e-2
+    assert float(jnp.mean(jnp.abs(a_l - b_l))) > 1e-2
+    np.testing.assert_array_equal(a_l, again_l)  # pure: same key, same output
+    # Each image of each view draws its own gain: the views do not get identical changes.
+    assert float(jnp.mean(jnp.abs((a_l - left) - (a_r - right)))) > 1e-3
+
+
+# --- the "backbone" task -----------------------------------------------------------------------
+
+
+def test_build_model_from_config_and_its_errors():
+    model = backbone_task.build_model(dict(TINY, refine=False))
+    assert isinstance(model, DrStereo)
+    assert (model.max_disparity, model.feature_widths, model.hourglass_widths) == (
+        32, (8, 8), (8, 8, 8, 8))
+    assert model.refine is False and model.refine_width == 4
+    with pytest.raises(ConfigError, match=r"unknown keys \['features'\] for task 'backbone'"):
+        backbone_task.build_model(dict(TINY, features=(8, 16)))
+    for bad in (30, 0, -4, 31.5, "32"):
+        with pytest.raises(ConfigError, match="max_disparity must be a positive multiple of 4"):
+            backbone_task.build_model(dict(TINY, max_disparity=bad))
+    with pytest.raises(ConfigError, match="feature_widths needs 2"):
+        backbone_task.build_model(dict(TINY, feature_widths=(8, 8, 8)))
+    with pytest.raises(ConfigError, match="refine_width must be > 0"):
+        backbone_task.build_model(dict(TINY, refine_width=0))
+
+
+def test_scored_mask_keeps_known_in_range_pixels():
+    batch = {"disparity_gt": jnp.asarray([[1.0, 0.0, 40.0, jnp.nan, 5.0, 5.0]]),
+             "valid": jnp.asarray([[1, 1, 1, 1, 0, 1]]),
+             "depth_gt": jnp.asarray([[10.0, 0.0, 1.0, 1.0, 2.0, 150.0]])}
+    np.testing.assert_array_equal(backbone_task.scored_mask(batch, max_disparity=32),
+                                  [[True, False, False, False, False, True]])
+    np.testing.assert_array_equal(
+        backbone_task.scored_mask(batch, max_disparity=32, max_depth=100.0),
+        [[True, False, False, False, False, False]])
+
+
+def test_make_objective_refuses_unknown_loss():
+    config = load_config(CONFIGS / "backbone_synthetic.py",
+                         ["--config.train.backbone_loss=inverse"])
+    with pytest.raises(ConfigError, match="backbone_loss must be one of"):
+        backbone_task.make_objective(config)
+
+
+# --- training and the weights ------------------------------------------------------------------
+
+STEPS = 24
+TRAIN_OVERRIDES = [
+    "--config.model.max_disparity=32", "--config.model.feature_widths=(8,8)",
+    "--config.model.hourglass_widths=(8,8,8,8)", "--config.model.refine_width=4",
+    "--config.data.crop_size=(32,64)",
+    f"--config.train.steps={STEPS}", "--config.train.batch_size=4",
+    "--config.train.learning_rate=3e-3", "--config.train.warmup_steps=2",
+    "--config.train.log_every=2", f"--config.train.checkpoint_every={STEPS}",
+    "--config.eval.max_examples=2",
+]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A tiny DrStereo trained for STEPS steps on 8 synthetic 48x96 pairs (6 train, 2 test)."""
+    root = tmp_path_factory.mktemp("backbone")
+    # In-process (workers=1): worker processes would each import jax on a 2-core machine.
+    data = prepare_dataset("synthetic", data_dir=root / "data", num_examples=8, height=48,
+                           width=96, seed=1, workers=1, backbone_options={"num_disparities": 32})
+    config = load_config(CONFIGS / "backbone_synthetic.py",
+                         TRAIN_OVERRIDES + [f"--config.data.dir={data}"])
+    result = train_and_evaluate(config, root / "run")
+    return root / "run", result
+
+
+def test_short_training_lowers_the_loss(trained):
+    workdir, result = trained
+    records = [r for r in read_jsonl(workdir) if "train/loss" in r]
+    assert [r["step"] for r in records] == list(range(2, STEPS + 1, 2))
+    losses = [r["train/loss"] for r in records]
+    assert all(np.isfinite(losses))
+    first, last = np.mean(losses[:3]), np.mean(losses[-3:])
+    assert last < 0.9 * first, losses
+    assert result["step"] == STEPS
+    assert result["heldout/num_examples"] == 2
+    for name in ("epe", "d1_1px", "d1_3px", "depth_error", "epe_backbone"):
+        assert np.isfinite(result[f"heldout/{name}"]) and result[f"heldout/{name}"] >= 0
+    assert 0 <= result["heldout/d1_3px"] <= result["heldout/d1_1px"] <= 1
+    saved = json.loads((workdir / "config.json").read_text())
+    assert saved["task"] == "backbone" and saved["model"]["feature_widths"] == [8, 8]
+
+
+@pytest.fixture(scope="module")
+def weights_dir(trained, tmp_path_factory):
+    return learned.package_weights(trained[0], tmp_path_factory.mktemp("weights") / "w",
+                                   extra={"note": "test"})
+
+
+def test_package_weights_writes_manifest_and_params(trained, weights_dir):
+    assert sorted(p.name for p in weights_dir.iterdir()) == ["manifest.json", "params.msgpack"]
+    manifest = json.loads((weights_dir / "manifest.json").read_text())
+    assert manifest["architecture"] == "DrStereo" and manifest["note"] == "test"
+    assert manifest["model"]["max_disparity"] == 32
+    assert manifest["model"]["hourglass_widths"] == [8, 8, 8, 8]
+    assert manifest["config"]["task"] == "backbone"
+    _, params, _ = checkpoints.load_for_inference(trained[0])
+    assert manifest["num_parameters"] == sum(np.size(v) for v in jax.tree.leaves(params))
+
+
+def test_workdir_and_weights_folder_give_the_same_disparity(trained, weights_dir):
+    left, right = shifted_pair(48, 80, 6)
+    from_workdir = learned.LearnedBackbone(checkpoint=trained[0])
+    from_folder = make_backbone("learned", checkpoint=weights_dir)
+    assert isinstance(from_folder, learned.LearnedBackbone)
+    assert from_workdir.max_disparity == from_folder.max_disparity == 32.0
+    assert from_folder.describe() == {"name": "learned", "checkpoint": str(weights_dir),
+                                      "max_disparity": 32.0}
+    disparity_a, valid_a = from_workdir(left, right)
+    disparity_b, valid_b = from_folder(left, right)
+    np.testing.assert_array_equal(disparity_a, disparity_b)
+    np.testing.assert_array_equal(valid_a, valid_b)
+    assert disparity_a.shape == valid_a.shape == (48, 80)
+    assert disparity_a.dtype == np.float32 and valid_a.dtype == np.uint8
+    assert np.all(np.isfinite(disparity_a)) and np.all(disparity_a >= MIN_DISPARITY)
+    assert np.all(disparity_a > 0)
+    assert set(np.unique(valid_a)) <= {0, 1}
+    # valid: the match x - d lies inside the right image and d is below max_disparity.
+    columns = np.arange(80)[None, :]
+    raw = learned.predict_disparity(from_folder.model, from_folder.params, left[None],
+                                    right[None])[0]
+    np.testing.assert_array_equal(valid_a, ((columns - raw >= 0) & (raw < 32)).astype(np.uint8))
+    # uint8 and [0, 1] float images give the same prediction.
+    as_float = learned.predict_disparity(from_folder.model, from_folder.params,
+                                         left[None] / 255.0, right[None] / 255.0)[0]
+    np.testing.assert_allclose(as_float, raw, rtol=1e-5, atol=1e-4)
+
+
+def test_learned_backbone_refuses_bad_images(weights_dir):
+    backbone = learned.LearnedBackbone(checkpoint=weights_dir)
+    left, right = shifted_pair(48, 80, 2)
+    with pytest.raises(ValueError, match="one size"):
+        backbone(left, right[:, :64])
+    with pytest.raises(ValueError, match="one size"):
+        backbone(left[..., 0], right[..., 0])
+    with pytest.raises(ValueError, match=f"at least {MIN_SIZE}x{MIN_SIZE}.*got 20x80"):
+        backbone(left[:20], right[:20])
+    with pytest.raises(ValueError, match="takes no options"):
+        make_backbone("learned", checkpoint=weights_dir, num_disparities=64)
+
+
+def test_checkpoint_of_a_refiner_is_refused(tmp_path):
+    workdir = tmp_path / "refiner"
+    checkpoints.write_config(workdir, load_config(CONFIGS / "smoke.py"))
+    with pytest.raises(CheckpointError, match="task 'refiner', not a learned stereo backbone"):
+        learned.load(str(workdir))
+    with pytest.raises(CheckpointError, match="'refiner'"):
+        learned.package_weights(workdir, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_and_foreign_checkpoints_are_refused(tmp_path):
+    with pytest.raises(InputError, match="backbone checkpoint not found") as info:
+        learned.LearnedBackbone(checkpoint=tmp_path / "nowhere")
+    assert info.value.path == str(tmp_path / "nowhere")
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("hello")
+    with pytest.raises(CheckpointError, match="neither a backbone weights folder"):
+        learned.LearnedBackbone(checkpoint=tmp_path / "other")
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "manifest.json").write_text("{not json")
+    with pytest.raises(CheckpointError, match="unreadable backbone manifest"):
+        learned.LearnedBackbone(checkpoint=tmp_path / "broken")
+
+
+def _copy(weights_dir, target):
+    shutil.copytree(weights_dir, target)
+    return target
+
+
+def test_weights_of_another_architecture_or_size_are_refused(weights_dir, tmp_path):
+    other = _copy(weights_dir, tmp_path / "psm")
+    manifest = json.loads((other / "manifest.json").read_text())
+    (other / "manifest.json").write_text(json.dumps(dict(manifest, architecture="PSMNet")))
+    with pytest.raises(CheckpointError, match="not a DrStereo backbone .*'PSMNet'"):
+        learned.load(str(other))
+
+    resized = _copy(weights_dir, tmp_path / "wider")
+    params = random_params(tiny_model(feature_widths=(8, 16)))
+    (resized / "params.msgpack").write_bytes(serialization.msgpack_serialize(
+        serialization.to_state_dict(params)))
+    with pytest.raises(CheckpointError, match="other shapes|do not fit"):
+        learned.load(str(resized))
+
+    no_refine = _copy(weights_dir, tmp_path / "no_refine")
+    params = random_params(tiny_model(refine=False))
+    (no_refine / "params.msgpack").write_bytes(serialization.msgpack_serialize(
+        serialization.to_state_dict(params)))
+    with pytest.raises(CheckpointError, match="do not fit|other shapes"):
+        learned.load(str(no_refine))
+
+    damaged = _copy(weights_dir, tmp_path / "damaged")
+    (damaged / "params.msgpack").write_bytes(b"\x00not msgpack")
+    with pytest.raises(CheckpointError, match="do not fit"):
+        learned.load(str(damaged))
+
+    no_params = _copy(weights_dir, tmp_path / "no_params")
+    (no_params / "params.msgpack").unlink()
+    with pytest.raises(CheckpointError, match="cannot read the backbone weights"):
+        learned.load(str(no_params))
+
+    bad_model = _copy(weights_dir, tmp_path / "bad_model")
+    (bad_model / "manifest.json").write_text(json.dumps(
+        dict(manifest, model=dict(manifest["model"], max_disparity=30))))
+    with pytest.raises(DrjaxError, match="max_disparity"):  # ConfigError today, see the report
+        learned.load(str(bad_model))
+
+
+def test_missing_shipped_weights_say_reinstall(tmp_path, monkeypatch):
+    monkeypatch.setattr(learned, "WEIGHTS_DIR", tmp_path)
+    learned.load.cache_clear()
+    try:
+        with pytest.raises(CheckpointError, match="shipped learned-backbone weights are "
+                                                  "missing.*reinstall"):
+            learned.LearnedBackbone()
+        with pytest.raises(CheckpointError, match="reinstall"):
+            make_backbone("learned")
+    finally:
+        learned.load.cache_clear()
