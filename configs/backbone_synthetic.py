@@ -38,7 +38,7 @@ def get_config():
     config.train.checkpoint_every = 250
     config.train.keep_checkpoints = 2
     config.train.backbone_loss = "disparity"  # "depth": smooth L1 on Z = f b / d (one-step)
-    config.train.cross_entropy_weight = 0.1
+    config.train.cross_entropy_weight = 1.0
     config.train.augment_strength = 1.0
     config.eval.max_examples = 40
     return config

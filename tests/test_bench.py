@@ -1,4 +1,5 @@
-"""`drjax bench`: the JSON contract on a tiny run, and the PyTorch twin's size equals drjax's."""
+"""`drjax bench`: the JSON contract on a tiny run, and the PyTorch twin's size equals drjax's;
+the backbone section (SGBM beside the learned backbone) on tiny pairs."""
 
 import importlib.util
 import json
@@ -11,6 +12,7 @@ from drjax.benchmarks import harness, workload
 from drjax.commands import bench as bench_command
 from drjax.errors import ConfigError
 from drjax.models import UNet
+from _tiny_backbone import TINY_MODEL, write_tiny_weights
 
 HAS_TORCH = importlib.util.find_spec("torch") is not None
 
@@ -36,7 +38,7 @@ def test_tiny_benchmark_json_has_contract_keys(tmp_path):
     config = harness.BenchConfig(
         train_shape=(1, 16, 32), infer_shape=(1, 13, 30), scaling_shapes=(),
         matmul_size=64, rounds=2, calls_per_round=1, features=(8, 16),
-        torch=HAS_TORCH)
+        torch=HAS_TORCH, backbone=False)  # the backbone section: test_backbone_section_*
     result = harness.run_benchmark(config, progress=False)
     out = tmp_path / "bench.json"
     harness.write_json(result, out)
@@ -68,6 +70,75 @@ def test_tiny_benchmark_json_has_contract_keys(tmp_path):
     assert loaded["matmul_peak"]["gflops_per_s"]["drjax"] == pytest.approx(
         2 * 64**3 / loaded["matmul_peak"]["drjax"]["min_s"] / 1e9)
     assert "| train 1x16x32 | drjax |" in harness.format_table(loaded)
+    assert "backbone" not in loaded
+
+
+def test_backbone_section_times_sgbm_and_the_learned_backbone(tmp_path):
+    # Tiny pairs and a tiny DrStereo: four worker processes (backbone x size), ~3 s each.
+    weights = write_tiny_weights(tmp_path / "weights")
+    config = harness.BenchConfig(backbone_sizes=((32, 64), (48, 96)), backbone_rounds=2,
+                                 backbone_calls=1, sgbm_disparities=16,
+                                 backbone_checkpoint=str(weights))
+    result = harness.run_backbone_only(config, progress=False)
+    out = tmp_path / "bench.json"
+    harness.write_json(result, out)
+    loaded = json.loads(out.read_text())
+    section = loaded["backbone"]
+    assert loaded["cpu"] and loaded["config"]["backbone_sizes"] == [[32, 64], [48, 96]]
+    assert section["sizes"] == [[32, 64], [48, 96]] and section["largest"] == "48x96"
+    for name in ("sgbm", "learned"):
+        for key in ("32x64", "48x96"):
+            assert section[name][f"{key}_s"] > 0
+            assert len(section[name]["times_s"][key]) == 2
+            assert section[name][f"{key}_s"] == pytest.approx(
+                sorted(section[name]["times_s"][key])[0] / 2
+                + sorted(section[name]["times_s"][key])[1] / 2)
+    learned = section["learned"]
+    assert learned["weights"] == str(weights.absolute())
+    assert learned["model"]["feature_widths"] == TINY_MODEL["feature_widths"]
+    assert learned["max_disparity"] == 32.0 and learned["parameters"] > 0
+    assert learned["peak_rss_mib_48x96"] > 50  # a process with JAX in it
+    assert 0 < learned["steady_peak_rss_mib_48x96"] <= learned["peak_rss_mib_48x96"]
+    assert "peak_rss_mib_32x64" not in learned and "note" not in learned
+    assert section["sgbm"]["num_disparities"] == 16
+    assert set(section["learned_over_sgbm"]) == {"32x64", "48x96"}
+    assert all(v > 0 for v in section["learned_over_sgbm"].values())
+    assert section["targets"] == {"192x384_s": 0.25, "375x1242_s": 2.0, "peak_rss_mib": 2048}
+    assert section["meets_targets"] == {}  # none of the target sizes was measured
+    table = harness.format_backbone_table(section)
+    assert "| SGBM (16 disparities) | - |" in table
+    assert f"| learned DrStereo (32 disparities) | {weights.absolute()} |" in table
+
+
+def test_backbone_section_falls_back_to_a_random_init_without_shipped_weights(
+        tmp_path, monkeypatch):
+    from drjax.backbones import learned
+    from drjax.benchmarks import backbone_side
+    from drjax.tasks.backbone import build_model
+
+    monkeypatch.setattr(learned, "WEIGHTS_DIR", tmp_path / "no_weights")
+    assert not backbone_side.shipped_weights_present()
+    backbone, weights = backbone_side.learned_backbone(None)
+    assert weights == backbone_side.RANDOM_INIT == "random init"
+    assert backbone.model == build_model({})  # DrStereo's default config
+    shapes = jax.tree.map(lambda leaf: leaf.shape, backbone.params)
+    assert shapes == jax.tree.map(lambda leaf: leaf.shape, learned._template(backbone.model))
+    assert backbone.max_disparity == 192.0
+
+
+def test_bench_command_checks_backbone_options(tmp_path):
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    bench_command.configure(parser)
+    out = str(tmp_path / "x.json")
+    args = parser.parse_args(["--out", out, "--only", "backbone", "--no-backbone"])
+    with pytest.raises(ConfigError, match="contradict"):
+        bench_command.run(args)
+    args = parser.parse_args(["--out", out, "--only", "backbone",
+                              "--backbone-checkpoint", str(tmp_path / "missing")])
+    with pytest.raises(ConfigError, match="does not exist"):
+        bench_command.run(args)
 
 
 def test_peak_rss_counter_resets_to_current_use():

@@ -9,42 +9,12 @@ import jax
 import numpy as np
 import pytest
 
+from _tiny_backbone import TINY_MODEL, write_tiny_weights
 from drjax import cli, export
 from drjax.checkpoints import load_for_inference
 from test_infer import save_checkpoint
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-# A DrStereo small enough to trace and compile in seconds (its search, 32 px, fits any width).
-TINY_BACKBONE = {"max_disparity": 32, "feature_widths": [8, 8], "hourglass_widths": [8, 8, 8, 8],
-                 "refine": True, "refine_width": 4}
-
-
-def write_tiny_backbone(folder, *, seed=0, model=TINY_BACKBONE):
-    """A DrStereo weights folder as learned.package_weights writes it, with random weights
-    (NumPy-filled from eval_shape: compiling model.init takes long on a busy CPU)."""
-    from flax import serialization
-
-    from drjax.backbones import learned
-    from drjax.tasks.backbone import build_model
-
-    net = build_model(model)
-    image = jax.ShapeDtypeStruct((1, 64, 64, 3), np.float32)
-    shapes = jax.eval_shape(lambda l, r: net.init(jax.random.key(0), l, r)["params"], image, image)
-    rng = np.random.default_rng(seed)
-
-    def draw(leaf):
-        fan_in = int(np.prod(leaf.shape[:-1])) if len(leaf.shape) > 1 else 100
-        return (rng.standard_normal(leaf.shape) / np.sqrt(fan_in)).astype(np.float32)
-
-    params = jax.tree.map(draw, shapes)
-    folder = pathlib.Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / learned.PARAMS_NAME).write_bytes(
-        serialization.msgpack_serialize(serialization.to_state_dict(params)))
-    (folder / learned.MANIFEST_NAME).write_text(json.dumps(
-        {"architecture": learned.ARCHITECTURE, "model": dict(model),
-         "num_parameters": int(sum(np.size(v) for v in jax.tree.leaves(params)))}, indent=2))
-    return folder
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +30,7 @@ def artifact(tmp_path_factory):
 def backbone_artifact(artifact, tmp_path_factory):
     checkpoint, _ = artifact
     root = tmp_path_factory.mktemp("export_backbone")
-    weights = write_tiny_backbone(root / "weights", seed=1)
+    weights = write_tiny_weights(root / "weights", seed=1)
     out = root / "pair_to_depth.jax"
     assert cli.main(["export", "--checkpoint", str(checkpoint), "--out", str(out),
                      "--platforms", "cpu", "--with-backbone",
@@ -194,7 +164,7 @@ def test_manifest_records_the_backbone(backbone_artifact):
     assert manifest["platforms"] == ["cpu"]
     backbone = manifest["backbone"]
     assert backbone["architecture"] == "DrStereo"
-    assert backbone["model"] == TINY_BACKBONE
+    assert backbone["model"] == TINY_MODEL
     assert backbone["checkpoint"] == backbone["weights"] == str(weights.absolute())
     assert backbone["max_disparity"] == 32.0
     assert manifest["model"]["features"] == [8, 16]  # the refiner's, as without the backbone

@@ -345,3 +345,76 @@ def test_character_classes_and_empty_globs(tmp_path):
     assert [p.stem for p in pairs] == ["a1_left", "a2_left"]
     with pytest.raises(ValueError, match="no left image files match"):
         infer.match_pairs(str(tmp_path / "nothing*/x.png"), str(tmp_path / "*_right.png"))
+
+
+def _infer_args(checkpoint, **overrides):
+    import argparse
+
+    values = dict(checkpoint=str(checkpoint), backbone=None, backbone_checkpoint=None,
+                  disparity=None, max_disparity=None)
+    values.update(overrides)
+    return argparse.Namespace(**values)
+
+
+def _record(workdir, name, checkpoint=None):
+    import json
+
+    from drjax import checkpoints
+
+    (pathlib.Path(workdir) / checkpoints.BACKBONE_RECORD_NAME).write_text(json.dumps(
+        {"name": name, "checkpoint": checkpoint, "max_disparity": 32.0}))
+
+
+def test_infer_uses_the_recorded_learned_backbone_and_warns_once_on_another(tmp_path):
+    from _tiny_backbone import write_tiny_weights
+
+    from drjax.backbones.learned import LearnedBackbone
+    from drjax.commands.infer import choose_backbone
+
+    weights = write_tiny_weights(tmp_path / "weights")
+    workdir = save_checkpoint(tmp_path / "ckpt")
+    _record(workdir, "learned", str(weights))
+    warnings = []
+    backbone = choose_backbone(_infer_args(workdir), warn=warnings.append)
+    assert isinstance(backbone, LearnedBackbone) and backbone.checkpoint == str(weights)
+    assert warnings == []  # the recorded backbone: nothing to warn about
+
+    assert choose_backbone(_infer_args(workdir, backbone="sgbm"), warn=warnings.append) is None
+    assert len(warnings) == 1
+    assert "'learned'" in warnings[0] and "'sgbm'" in warnings[0] and str(workdir) in warnings[0]
+
+    other = write_tiny_weights(tmp_path / "other", seed=1)
+    choose_backbone(_infer_args(workdir, backbone="learned", backbone_checkpoint=str(other)),
+                    warn=warnings.append)
+    assert len(warnings) == 2 and str(other) in warnings[1] and str(weights) in warnings[1]
+
+
+def test_infer_without_a_record_defaults_to_sgbm_and_rejects_bad_backbone_flags(tmp_path, capsys):
+    from drjax.commands.infer import choose_backbone
+
+    workdir = save_checkpoint(tmp_path / "ckpt")
+    warnings = []
+    assert choose_backbone(_infer_args(workdir), warn=warnings.append) is None  # SGBM per pair
+    assert warnings == []
+    with pytest.raises(ValueError, match="--backbone-checkpoint only applies"):
+        choose_backbone(_infer_args(workdir, backbone="sgbm", backbone_checkpoint="w"))
+    code = cli.main(["infer", "--checkpoint", str(workdir), "--left", "a", "--right", "b",
+                     "--focal", "1", "--baseline", "1", "--out", str(tmp_path / "o"),
+                     "--backbone", "psmnet"])
+    assert code == 2
+    assert "invalid choice: 'psmnet'" in capsys.readouterr().err
+
+
+def test_infer_on_the_learned_backbone_writes_depth(tmp_path, checkpoint):
+    from _tiny_backbone import write_tiny_weights
+
+    weights = write_tiny_weights(tmp_path / "weights")
+    write_pair(tmp_path / "in", "p", height=40, width=72)
+    code = cli.main(["infer", "--checkpoint", str(checkpoint), "--left",
+                     str(tmp_path / "in" / "*_left.png"), "--right",
+                     str(tmp_path / "in" / "*_right.png"), "--focal", str(FOCAL), "--baseline",
+                     str(BASELINE), "--out", str(tmp_path / "out"), "--format", "npy",
+                     "--backbone", "learned", "--backbone-checkpoint", str(weights)])
+    assert code == 0
+    depth = np.load(tmp_path / "out" / "p.npy")
+    assert depth.shape == (40, 72) and np.isfinite(depth).all() and (depth > 0).all()

@@ -170,9 +170,11 @@ class DrStereo(nn.Module):
         both_half, both_quarter = features(jnp.concatenate([left_p, right_p], axis=0))
         batch = left.shape[0]
         left_half, left_quarter = both_half[:batch], both_quarter[:batch]
-        right_quarter = both_quarter[batch:]
+        # Matching features without a final ReLU: all-positive features make every cosine
+        # similarity close to 1, a flat cost volume that soft-argmin cannot recover from.
+        matching = nn.Conv(self.feature_widths[1], (1, 1), name="matching")(both_quarter)
         bins = self.max_disparity // DOWNSAMPLE
-        correlation = correlation_volume(left_quarter, right_quarter, bins)
+        correlation = correlation_volume(matching[:batch], matching[batch:], bins)
 
         w0, w1, w2, w3 = self.hourglass_widths
         context = ConvBN(w0 // 2, kernel=1)(left_quarter)

@@ -56,8 +56,6 @@ def learned_backbone(checkpoint: str | None):
                 str(pathlib.Path(checkpoint).expanduser().absolute()))
     if shipped_weights_present():
         return learned.LearnedBackbone(None), SHIPPED
-    import jax
-
     from drjax.tasks.backbone import build_model, model_defaults
 
     if __package__:
@@ -65,7 +63,7 @@ def learned_backbone(checkpoint: str | None):
     else:
         from jax_side import random_params
     model = build_model({})
-    image = jax.ShapeDtypeStruct((1, 64, 64, 3), np.float32)
+    image = np.zeros((1, 64, 64, 3), np.float32)
     # LearnedBackbone's __call__ with these weights; its __init__ would load shipped ones.
     backbone = learned.LearnedBackbone.__new__(learned.LearnedBackbone)
     backbone.checkpoint, backbone.model = None, model
