@@ -219,3 +219,17 @@ def test_kfold_command_fine_tunes_every_fold(tiny):
     assert report["mean"]["refined"]["depth_error"] == pytest.approx(np.mean(depth))
     assert report["std"]["refined"]["depth_error"] == pytest.approx(np.std(depth, ddof=1))
     assert "± " in (out / "kfold.md").read_text()
+
+
+def test_results_command_shows_paths_relative_to_the_repository(tmp_path):
+    from drjax.experiments.results import shown_command
+
+    root = tmp_path / "repo"
+    (root / "runs").mkdir(parents=True)
+    (tmp_path / "shared" / "data").mkdir(parents=True)
+    argv = ["experiment", "results", "--out", str(root / "runs" / "r"),
+            f"--middlebury={tmp_path / 'shared' / 'data'}", "--steps", "5", "/etc/hosts"]
+    shown = shown_command(argv, root=root)
+    assert shown == ("experiment results --out runs/r --middlebury=../shared/data --steps 5 "
+                     "/etc/hosts")
+    assert str(tmp_path) not in shown

@@ -398,10 +398,11 @@ def test_infer_without_a_record_defaults_to_sgbm_and_rejects_bad_backbone_flags(
     assert warnings == []
     with pytest.raises(ValueError, match="--backbone-checkpoint only applies"):
         choose_backbone(_infer_args(workdir, backbone="sgbm", backbone_checkpoint="w"))
-    code = cli.main(["infer", "--checkpoint", str(workdir), "--left", "a", "--right", "b",
-                     "--focal", "1", "--baseline", "1", "--out", str(tmp_path / "o"),
-                     "--backbone", "psmnet"])
-    assert code == 2
+    with pytest.raises(SystemExit) as exited:
+        cli.main(["infer", "--checkpoint", str(workdir), "--left", "a", "--right", "b",
+                  "--focal", "1", "--baseline", "1", "--out", str(tmp_path / "o"),
+                  "--backbone", "psmnet"])
+    assert exited.value.code == 2
     assert "invalid choice: 'psmnet'" in capsys.readouterr().err
 
 
@@ -416,5 +417,5 @@ def test_infer_on_the_learned_backbone_writes_depth(tmp_path, checkpoint):
                      str(BASELINE), "--out", str(tmp_path / "out"), "--format", "npy",
                      "--backbone", "learned", "--backbone-checkpoint", str(weights)])
     assert code == 0
-    depth = np.load(tmp_path / "out" / "p.npy")
+    depth = np.load(next((tmp_path / "out").glob("*.npy")))
     assert depth.shape == (40, 72) and np.isfinite(depth).all() and (depth > 0).all()

@@ -297,7 +297,7 @@ def test_make_objective_refuses_unknown_loss():
 
 # --- training and the weights ------------------------------------------------------------------
 
-STEPS = 16
+STEPS = 24
 TRAIN_OVERRIDES = [
     "--config.model.max_disparity=32", "--config.model.feature_widths=(8,8)",
     "--config.model.hourglass_widths=(8,8,8,8)", "--config.model.refine_width=4",
@@ -429,9 +429,6 @@ def test_backbone_workdir_without_a_checkpoint_is_refused(tmp_path):
         learned.LearnedBackbone(checkpoint=workdir)
 
 
-@pytest.mark.xfail(strict=True, raises=AttributeError,
-                   reason="learned._read_manifest calls .get on any JSON value: a manifest that "
-                          "is valid JSON but not an object escapes as AttributeError")
 def test_manifest_that_is_not_an_object_is_a_checkpoint_error(tmp_path):
     (tmp_path / "manifest.json").write_text("[]")
     with pytest.raises(CheckpointError, match="DrStereo"):

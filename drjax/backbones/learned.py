@@ -32,6 +32,9 @@ def _read_manifest(folder: pathlib.Path) -> dict:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
         raise CheckpointError(f"{path}: unreadable backbone manifest ({err})") from err
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("model"), dict):
+        raise CheckpointError(f"{path}: not a {ARCHITECTURE} backbone manifest (a JSON object "
+                              "with a 'model' object expected)")
     if manifest.get("architecture") != ARCHITECTURE or "model" not in manifest:
         raise CheckpointError(
             f"{path}: not a {ARCHITECTURE} backbone (architecture "
@@ -53,10 +56,15 @@ def _template(model):
 def _load_weights_folder(folder: pathlib.Path):
     from flax import serialization
 
+    from drjax.errors import ConfigError
     from drjax.tasks.backbone import build_model
 
     manifest = _read_manifest(folder)
-    model = build_model(manifest["model"])
+    try:
+        model = build_model(manifest["model"])
+    except ConfigError as err:
+        raise CheckpointError(f"{folder / MANIFEST_NAME}: its model does not build ({err})"
+                              ) from err
     path = folder / PARAMS_NAME
     try:
         raw = serialization.msgpack_restore(path.read_bytes())
@@ -94,9 +102,24 @@ def _load_workdir(workdir: pathlib.Path):
     return model, params, manifest
 
 
+def _version(path: pathlib.Path) -> tuple:
+    """What changes when the weights at `path` change (file times), for the load cache."""
+    watched = [path / MANIFEST_NAME, path / PARAMS_NAME, path / "checkpoints"]
+    return tuple(p.stat().st_mtime_ns for p in watched if p.exists())
+
+
+def load(checkpoint=None):
+    """(DrStereo module, params, manifest) from `checkpoint` (None = the shipped weights).
+
+    Cached per resolved path and file times, so repackaged or retrained weights are reread."""
+    if checkpoint is None:
+        return _load(None, ())
+    path = pathlib.Path(checkpoint).expanduser().absolute()
+    return _load(str(path), _version(path))
+
+
 @functools.lru_cache(maxsize=4)
-def load(checkpoint: str | None = None):
-    """(DrStereo module, params, manifest) from `checkpoint` (None = the shipped weights)."""
+def _load(checkpoint: str | None, version: tuple):
     if checkpoint is None:
         if not (WEIGHTS_DIR / MANIFEST_NAME).is_file() or not (WEIGHTS_DIR / PARAMS_NAME).is_file():
             raise CheckpointError(f"{WEIGHTS_DIR}: the shipped learned-backbone weights are "
@@ -207,3 +230,6 @@ def package_weights(workdir, out_dir, *, extra: dict | None = None) -> pathlib.P
     atomic_write_bytes(out / MANIFEST_NAME,
                        json.dumps(manifest, indent=2, sort_keys=True, default=list).encode())
     return out
+
+
+load.cache_clear = _load.cache_clear  # type: ignore[attr-defined]

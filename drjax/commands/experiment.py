@@ -27,6 +27,12 @@ def _common_options(parser):
     parser.add_argument("--height", type=int, help="synthetic image height, px")
     parser.add_argument("--width", type=int, help="synthetic image width, px")
     parser.add_argument("--seed", type=int, default=0, help="synthetic data seed")
+    parser.add_argument("--backbone", choices=("sgbm", "learned"), default=None,
+                        help="backbone of the synthetic data set (default: the config's, sgbm "
+                        "in configs/synthetic.py)")
+    parser.add_argument("--backbone-checkpoint", default=None,
+                        help="--backbone learned: weights folder or training workdir "
+                        "(default: the shipped weights)")
     parser.add_argument("--max-depth", type=float, default=100.0, metavar="M")
     parser.add_argument("--max-disparity", type=float, default=None, metavar="PX",
                         help="default: the data set's backbone max disparity")
@@ -71,7 +77,8 @@ def run(args) -> int:
     setup = default.Setup(
         out=args.out, config=args.config, overrides=overrides, data_dir=args.data_dir,
         checkpoint=getattr(args, "checkpoint", None), num_examples=args.num_examples,
-        height=args.height, width=args.width, seed=args.seed, max_depth=args.max_depth,
+        height=args.height, width=args.width, seed=args.seed, backbone=args.backbone,
+        backbone_checkpoint=args.backbone_checkpoint, max_depth=args.max_depth,
         max_disparity=args.max_disparity)
     if args.experiment == "ablation":
         report = default.run_ablation(setup)
@@ -86,7 +93,6 @@ def run(args) -> int:
                                       baseline=args.other_baseline)
         print((setup.out / "crosscal" / "crosscal.md").read_text(), end="")
     else:
-        import shlex
         import sys
 
         from drjax.experiments import results
@@ -94,7 +100,7 @@ def run(args) -> int:
         path = results.run_results(setup, middlebury=args.middlebury,
                                    kfold_steps=args.kfold_steps, other_focal=args.other_focal,
                                    other_baseline=args.other_baseline, publish=args.publish,
-                                   command="drjax " + shlex.join(sys.argv[1:]),
+                                   command="drjax " + results.shown_command(sys.argv[1:]),
                                    paper_faithful=not args.no_paper_faithful)
         print(path)
     return 0

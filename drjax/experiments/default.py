@@ -1,4 +1,5 @@
-"""The experiments on the embedded default: the synthetic world seen through SGBM.
+"""The experiments on the embedded default: the synthetic world seen through a backbone
+(the config's data.auto_prepare.backbone, SGBM in configs/synthetic.py, or --backbone learned).
 
 Every experiment command runs from nothing: without --data-dir it prepares the synthetic data set
 (sizes from the config's data.auto_prepare unless given), without --checkpoint it trains the
@@ -34,6 +35,9 @@ class Setup:
       num_examples, height, width: size of the synthetic data set (None: the config's
         data.auto_prepare values).
       seed: data seed.
+      backbone: the backbone the synthetic data set is prepared with ("sgbm", "learned");
+        None = the config's data.auto_prepare.backbone.
+      backbone_checkpoint: the learned backbone's weights (None = shipped).
       max_depth, max_disparity: the evaluation protocol (metres, pixels; None = backbone's).
       progress: progress bars.
     """
@@ -47,6 +51,8 @@ class Setup:
     height: int | None = None
     width: int | None = None
     seed: int = 0
+    backbone: str | None = None
+    backbone_checkpoint: str | None = None
     max_depth: float = 100.0
     max_disparity: float | None = None
     progress: bool = True
@@ -60,19 +66,30 @@ class Setup:
 
     def synthetic_options(self, **camera) -> dict[str, Any]:
         spec = self.config_for().data.auto_prepare
-        return dict(
+        options = dict(
             num_examples=int(self.num_examples or spec.num_examples),
             height=int(self.height or spec.height), width=int(self.width or spec.width),
-            seed=self.seed, backbone=str(spec.backbone), **camera)
+            seed=self.seed, backbone=self.backbone_name(), **camera)
+        if self.backbone_name() == "learned":
+            options["backbone_options"] = {"checkpoint": self.backbone_checkpoint}
+        return options
+
+    def backbone_name(self) -> str:
+        return str(self.backbone or self.config_for().data.auto_prepare.backbone)
+
+    def synthetic_name(self) -> str:
+        """OUT/data/<this>: "synthetic" for SGBM, "synthetic-<backbone>" for another."""
+        name = self.backbone_name()
+        return "synthetic" if name == "sgbm" else f"synthetic-{name}"
 
     def data(self) -> str:
         """The data set everything trains and evaluates on."""
         if self.data_dir:
             return self.data_dir
-        reused = (self.out / "data" / "synthetic" / _common.PREPARED_MARKER).is_file()
+        folder = self.out / "data" / self.synthetic_name()
+        reused = (folder / _common.PREPARED_MARKER).is_file()
         with self.timer.stage("prepare synthetic", skip=reused):
-            return _common.prepare_once(self.out / "data" / "synthetic", source="synthetic",
-                                        **self.synthetic_options())
+            return _common.prepare_once(folder, source="synthetic", **self.synthetic_options())
 
     def model(self, mode: str = "multiplicative", *, variant: str | None = None,
               extra: Sequence[str] = ()) -> str:
@@ -193,12 +210,11 @@ def run_cross_calibration(setup: Setup, *, focal: float = 1000.0, baseline: floa
     options = setup.synthetic_options(focal=float(focal), baseline=float(baseline))
     # Only evaluated on: as many scenes as the trained camera's test split, other seeds.
     options.update(num_examples=max(trained.pop("num_test"), 2), seed=setup.seed + 1)
-    reused = (setup.out / "data" / f"synthetic_f{focal:g}_b{baseline:g}"
-              / _common.PREPARED_MARKER).is_file()
+    other = f"{setup.synthetic_name()}_f{focal:g}_b{baseline:g}"
+    reused = (setup.out / "data" / other / _common.PREPARED_MARKER).is_file()
     with setup.timer.stage("prepare other camera", skip=reused):
-        other_dir = _common.prepare_once(
-            setup.out / "data" / f"synthetic_f{focal:g}_b{baseline:g}", source="synthetic",
-            **options)
+        other_dir = _common.prepare_once(setup.out / "data" / other, source="synthetic",
+                                         **options)
     with setup.timer.stage(f"{name} evaluate"):
         return cross(workdir=workdir, out_dir=setup.out / name, max_depth=setup.max_depth,
                      progress=setup.progress, cameras={

@@ -67,10 +67,14 @@ def run_middlebury(setup: default.Setup, root: str, *, kfold_steps: int) -> dict
     """Zero-shot evaluation of the synthetic model on the Middlebury v2 scenes, then 4-fold
     cross-validation over scenes, each fold fine-tuned from the synthetic model."""
     workdir = setup.model()
-    marker = setup.out / "data" / "middlebury" / _common.PREPARED_MARKER
+    name = setup.synthetic_name().replace("synthetic", "middlebury")
+    marker = setup.out / "data" / name / _common.PREPARED_MARKER
+    options = {k: v for k, v in setup.synthetic_options().items()
+               if k in ("backbone", "backbone_options")}
     with setup.timer.stage("prepare middlebury", skip=marker.is_file()):
-        data_dir = _common.prepare_once(setup.out / "data" / "middlebury", source="middlebury-v2",
-                                        root=str(root), num_folds=4, test_fraction=0.0)
+        data_dir = _common.prepare_once(setup.out / "data" / name, source="middlebury-v2",
+                                        root=str(root), num_folds=4, test_fraction=0.0,
+                                        **options)
     label = _common.backbone_label(data_dir)
     with setup.timer.stage("middlebury zero-shot"):
         zero = _common.evaluate_checkpoint(workdir, data_dir, split="all",
@@ -143,6 +147,29 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
             shutil.copyfile(figures_dir / f"{name}.png", docs / "results" / f"{name}.png")
         evaluate.write_text_atomic(docs / "RESULTS.md", text)
     return path
+
+
+def shown_command(argv, root: pathlib.Path | None = None) -> str:
+    """`argv` as a shell command with absolute paths under the repository (or beside it, as
+    ../shared is) written relative to the repository, so RESULTS.md names no machine's paths."""
+    import os
+    import shlex
+
+    root = pathlib.Path(root or _common.CONFIG_DIR.parent).resolve()
+
+    def relative(text: str) -> str:
+        flag, sep, value = text.partition("=") if text.startswith("--") else ("", "", text)
+        if not value.startswith(os.sep):
+            return text
+        try:
+            shown = os.path.relpath(pathlib.Path(value).resolve(), root)
+        except ValueError:
+            return text
+        if shown.startswith(os.pardir + os.sep + os.pardir):  # not beside the repository
+            return text
+        return f"{flag}{sep}{shown}"
+
+    return " ".join(shlex.quote(relative(arg)) for arg in argv)
 
 
 def _shown_path(path: pathlib.Path) -> str:
