@@ -49,7 +49,9 @@ def get_config() -> ml_collections.ConfigDict:
     config.train.log_every = 50
     config.train.checkpoint_every = 1000
     config.train.keep_checkpoints = 3
-    config.train.init_from = ""  # a workdir to fine-tune from (its parameters only)
+    # A workdir to fine-tune from (its parameters only); task "backbone" also takes a weights
+    # folder (manifest.json + params.msgpack) or "shipped" (the weights drjax ships).
+    config.train.init_from = ""
 
     config.eval = ml_collections.ConfigDict()
     config.eval.split = "test"

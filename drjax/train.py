@@ -197,7 +197,10 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
     workdir = pathlib.Path(workdir)
     task = tasks.get_task(config)
     model = build_model(config)
-    if config.train.init_from:  # refuse a mismatched pretrained model before any work
+    weights = None  # backbone weights to start from: init_from "shipped" or a weights folder
+    if config.train.init_from and tasks.task_name(config) == "backbone":
+        weights = task.pretrained_params(config.train.init_from, config.model)
+    if config.train.init_from and weights is None:  # refuse a mismatched model before any work
         checkpoints.require_same_model(checkpoints.read_config(config.train.init_from), config,
                                        where=str(config.train.init_from))
     mesh = distributed.make_mesh()
@@ -238,7 +241,9 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
                 train_iterator.set_state(data_state)
         else:
             state = create_sharded_state(model, step_fn_optimizer, config, mesh)
-            if config.train.init_from:
+            if weights is not None:
+                state = state.replace(params=jax.device_put(weights, state_sharding))
+            elif config.train.init_from:
                 params, _ = checkpoints.restore_params(
                     config.train.init_from, sharding=state_sharding, config=config)
                 state = state.replace(params=params)

@@ -1,4 +1,4 @@
-"""`drjax experiment {ablation,quadratic,shading,cross-calibration,results} --out DIR`.
+"""`drjax experiment {ablation,quadratic,shading,cross-calibration,one-step,results} --out DIR`.
 
 Each runs from nothing on the embedded default (synthetic world + SGBM): it prepares the data set
 and trains the model unless --data-dir / --checkpoint are given, and reuses what an earlier run
@@ -12,6 +12,8 @@ EXPERIMENTS = {
     "quadratic": "median depth error per 1 m bin and fitted quadratics (Fig. 2)",
     "shading": "shading images (|grad Z| + eps)^-1 beside the left image (Fig. 1)",
     "cross-calibration": "a model trained on one camera, evaluated on another f*b",
+    "one-step": "learned backbone + DR vs the backbone fine-tuned on depth, same compute "
+                "(Table 3; the refiner's --config defaults to synthetic_paper)",
     "results": "everything, plus Middlebury k-fold, into RESULTS.md",
 }
 
@@ -43,7 +45,7 @@ def configure(parser):
     for name, summary in EXPERIMENTS.items():
         child = sub.add_parser(name, help=summary, description=summary)
         _common_options(child)
-        if name != "ablation" and name != "results":
+        if name not in ("ablation", "results", "one-step"):
             child.add_argument("--checkpoint", metavar="WORKDIR",
                                help="a trained workdir instead of training one")
         if name == "shading":
@@ -53,6 +55,17 @@ def configure(parser):
         if name in ("cross-calibration", "results"):
             child.add_argument("--other-focal", type=float, default=1000.0, metavar="PX")
             child.add_argument("--other-baseline", type=float, default=0.25, metavar="M")
+        if name == "one-step":
+            child.add_argument("--probe-steps", type=int, default=10,
+                               help="fine-tuning steps timed to fit the refiner's training time")
+            child.add_argument("--finetune-lr", type=float, default=1e-4, metavar="LR",
+                               help="learning rate of the backbone's fine-tuning on depth")
+            child.add_argument("--max-finetune-steps", type=int, default=None, metavar="N",
+                               help="cap on the fitted fine-tuning steps")
+            child.add_argument("--backbone-override", action="append", default=[],
+                               metavar="KEY=VALUE",
+                               help="override of the backbone fine-tuning config "
+                               "(configs/backbone_synthetic.py), e.g. train.batch_size=8")
         if name == "results":
             child.add_argument("--middlebury", metavar="DIR",
                                help="Middlebury v2 scenes to cross-validate on (4-fold)")
@@ -74,6 +87,11 @@ def run(args) -> int:
         raise ValueError(f"unrecognized arguments: {' '.join(rest)}")
     if args.steps is not None:
         overrides.append(f"train.steps={args.steps}")
+    if args.experiment == "one-step":
+        if args.backbone not in (None, "learned"):
+            raise ValueError("one-step compares learned backbones; drop --backbone "
+                             f"{args.backbone}")
+        args.backbone = "learned"
     setup = default.Setup(
         out=args.out, config=args.config, overrides=overrides, data_dir=args.data_dir,
         checkpoint=getattr(args, "checkpoint", None), num_examples=args.num_examples,
@@ -92,6 +110,13 @@ def run(args) -> int:
         default.run_cross_calibration(setup, focal=args.other_focal,
                                       baseline=args.other_baseline)
         print((setup.out / "crosscal" / "crosscal.md").read_text(), end="")
+    elif args.experiment == "one-step":
+        from drjax.experiments import onestep
+
+        onestep.run_one_step(setup, probe_steps=args.probe_steps, learning_rate=args.finetune_lr,
+                             max_steps=args.max_finetune_steps,
+                             backbone_overrides=args.backbone_override)
+        print((setup.out / "onestep" / "onestep.md").read_text(), end="")
     else:
         import sys
 

@@ -135,7 +135,7 @@ def backbone_label(data_dir) -> str:
     from drjax.data import pipeline
 
     name = str(pipeline.dataset_info(str(data_dir)).get("backbone", "backbone"))
-    return name.upper() if name.lower() == "sgbm" else name
+    return {"sgbm": "SGBM", "learned": "learned (DrStereo)"}.get(name.lower(), name)
 
 
 def dataset_camera(data_dir, *, split: str = "test") -> dict[str, float]:

@@ -240,7 +240,10 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
     cfg, label, t = ctx["config"], ctx["label"], ctx["timings"]
     data = ctx["data"]
     lines = [
-        "# drjax results", "",
+        "# drjax results" + ("" if label == "SGBM" else f" on the {label} backbone"), "",
+        ("The same experiments on drjax's learned backbone: [learned/RESULTS.md]"
+         "(learned/RESULTS.md)." if label == "SGBM" else
+         "The same experiments on OpenCV's SGBM: [../RESULTS.md](../RESULTS.md)."), "",
         "Measured by drjax itself; regenerate everything (reusing finished runs in the output "
         "folder) with:", "", "```", ctx["command"], "```", "",
         f"Hardware: {ctx['hardware']}. First run into this folder started "
@@ -310,8 +313,12 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
     lines += [
         "## Limits", "",
         "- Training budgets are minutes on 2 CPU cores, not the paper's 30 epochs on a GPU.",
-        "- The backbone is OpenCV SGBM, far weaker than the paper's networks, and its failures "
-        "are of another kind (unmatched pixels filled along rows, near-zero disparities).",
+        ("- The backbone is OpenCV SGBM, far weaker than the paper's networks, and its failures "
+         "are of another kind (unmatched pixels filled along rows, near-zero disparities)."
+         if label == "SGBM" else
+         f"- The backbone ({label}) is drjax's own small stereo network, trained on this "
+         "synthetic world (other scenes, seed 1) for under an hour on 2 CPU cores: smaller and "
+         "less trained than the paper's LEAStereo or RAFT-Stereo."),
         "- The synthetic world is not SceneFlow; four Middlebury scenes are not KITTI's 200; "
         "with few test images the means are noisy (see the per-fold rows).",
     ]

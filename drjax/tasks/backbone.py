@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
+import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from drjax import geometry, losses, metrics
-from drjax.errors import ConfigError
+from drjax.errors import CheckpointError, ConfigError
 
 NAME = "backbone"
 MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width")
@@ -193,3 +195,36 @@ def evaluate_heldout(model, params, examples, config) -> dict:
     result = {name: total / max(count, 1) for name, total in totals.items()}
     result["num_examples"] = count
     return result
+
+
+SHIPPED = "shipped"  # config.train.init_from naming the weights shipped with drjax
+
+
+def pretrained_params(init_from, model_config):
+    """The params to fine-tune from when config.train.init_from names backbone weights ("shipped"
+    or a weights folder with manifest.json), from drjax.backbones.learned.load; None when it
+    names anything else (a training workdir, restored by the trainer as for every task).
+
+    CheckpointError naming both model configs when the weights are of another DrStereo than
+    `model_config` (config.model) describes.
+    """
+    from drjax.backbones import learned
+
+    shipped = str(init_from) == SHIPPED
+    if not shipped and not (pathlib.Path(init_from) / learned.MANIFEST_NAME).is_file():
+        return None
+    _, params, manifest = learned.load(None if shipped else init_from)
+    saved, wanted = _normalised_model(manifest["model"]), _normalised_model(model_config)
+    if saved != wanted:
+        keys = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
+        where = learned.WEIGHTS_DIR if shipped else init_from
+        raise CheckpointError(
+            f"{where}: config.train.init_from holds weights of another model (differing "
+            f"{', '.join(f'model.{k}' for k in keys)}): the weights' model {saved} vs "
+            f"config.model {wanted}")
+    return params
+
+
+def _normalised_model(values) -> dict:
+    """A model config as plain JSON values (tuples as lists), defaults filled in."""
+    return json.loads(json.dumps({**model_defaults(), **_values(values)}, default=list))
