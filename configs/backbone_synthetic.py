@@ -27,7 +27,7 @@ def get_config():
     config.model.refine = True
     config.model.refine_width = 16
 
-    config.train.steps = 6000
+    config.train.steps = 9000
     config.train.batch_size = 4
     config.train.learning_rate = 1e-3
     config.train.warmup_steps = 200

@@ -47,7 +47,10 @@ class TrainState(flax.struct.PyTreeNode):
 
 
 def build_model(config):
-    """The model `config` trains (its task's model from config.model)."""
+    """The model `config` trains: its task's model from config.model. A bare model section
+    (config.model itself, as before tasks existed) builds the refiner."""
+    if "model" not in config:
+        return tasks.get_task({}).build_model(config)
     return tasks.get_task(config).build_model(config.model)
 
 
