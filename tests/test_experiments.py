@@ -29,6 +29,8 @@ def test_quadratic_analysis_recovers_the_coefficients():
     assert result["coefficients"]["refined"]["a"] == pytest.approx(0.002, rel=0.05)
     assert result["coefficients"]["refined"]["c"] == pytest.approx(0.1, abs=0.02)
     assert result["quadratic_ratio"] == pytest.approx(0.2, rel=0.06)
+    # Bins centred at 50.5 ... 59.5 m: the refined error (0.002 z^2 + 0.1) is lower in all 10.
+    assert result["far_bins"] == {"beyond_m": 50.0, "bins": 10, "bins_lower_after": 10}
     json.dumps(result, allow_nan=False)  # JSON-clean: no NaN anywhere
 
 

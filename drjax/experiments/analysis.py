@@ -74,7 +74,25 @@ def quadratic_analysis(
     a_backbone = result["coefficients"]["backbone"]["a"]
     result["quadratic_ratio"] = (result["coefficients"]["refined"]["a"] / a_backbone
                                  if a_backbone else None)
+    result["far_bins"] = far_bins(result, beyond=FAR_RANGE)
     return result
+
+
+FAR_RANGE = 50.0  # metres: the paper's claim is about the far range
+
+
+def far_bins(result, *, beyond: float = FAR_RANGE) -> dict[str, Any]:
+    """Of the bins centred beyond `beyond` metres with >= min_count pixels: how many there are
+    and in how many the refined median error is lower than the backbone's."""
+    lower = total = 0
+    for centre, count, before, after in zip(
+            result["centres"], result["counts"], result["median_error"]["backbone"],
+            result["median_error"]["refined"], strict=True):
+        if centre <= beyond or count < result["min_count"] or before is None or after is None:
+            continue
+        total += 1
+        lower += int(after < before)
+    return {"beyond_m": beyond, "bins": total, "bins_lower_after": lower}
 
 
 def error_by_backbone_validity(depth_gt: np.ndarray, depth_backbone: np.ndarray,

@@ -132,6 +132,8 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
         "data": setup.synthetic_options() if not setup.data_dir else {"data_dir": setup.data_dir},
         "label": _common.backbone_label(setup.data()),
         "splits": _splits(setup.data()),
+        "onestep_md": ((setup.out / "onestep" / "onestep.md").read_text()
+                       if (setup.out / "onestep" / "onestep.md").is_file() else None),
     }
     text = render(context, table1=table1, ablation=ablation, quadratic=quadratic, cross=cross,
                   real=real, table1_clamp=table1_clamp, paper=paper, cross_paper=cross_paper)
@@ -296,7 +298,7 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
            (f"{label} + DR", quadratic['coefficients']['refined']))], "",
         f"The quadratic coefficient went from {a_bb:.3e} to {a_ref:.3e} "
         f"({'a weaker' if abs(a_ref) < abs(a_bb) else 'no weaker'} quadratic trend after "
-        "refinement).", "", "![quadratic](results/quadratic.png)", "",
+        "refinement)." + _far_line(quadratic), "", "![quadratic](results/quadratic.png)", "",
         *_validity_lines(quadratic.get("by_backbone_validity"), label),
         "## Shading images (Fig. 1)", "",
         "(‖∇Z‖ + ε)⁻¹ with ε = 0.05 m/px, the three shadings of a row on one shared stretch; "
@@ -309,6 +311,13 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
     if cross_paper is not None:
         lines += ["The paper-faithful model (no metric clamp, so exactly calibration-equivariant "
                   "inputs) on the same two cameras:", "", *cross_lines(cross_paper), ""]
+    onestep = ctx.get("onestep_md")
+    if onestep:
+        lines += ["## Two-step vs one-step (Table 3 layout)", "",
+                  "From `drjax experiment one-step` into the same folder: the learned backbone "
+                  "fine-tuned with a depth loss for the compute the refiner's training took, "
+                  "against the backbone + DR, and both together (same held-out split).", "",
+                  onestep.strip(), ""]
     lines += _middlebury_section(real, cfg.model.max_input_depth)
     lines += [
         "## Limits", "",
@@ -323,6 +332,14 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         "with few test images the means are noisy (see the per-fold rows).",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _far_line(quadratic) -> str:
+    far = quadratic.get("far_bins")
+    if not far or not far["bins"]:
+        return ""
+    return (f" Beyond {far['beyond_m']:g} m the refined median error is lower in "
+            f"{far['bins_lower_after']} of {far['bins']} bins.")
 
 
 def _validity_lines(split, label) -> list[str]:
