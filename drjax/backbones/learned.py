@@ -229,6 +229,8 @@ def package_weights(workdir, out_dir, *, extra: dict | None = None) -> pathlib.P
                 **(extra or {})}
     atomic_write_bytes(out / MANIFEST_NAME,
                        json.dumps(manifest, indent=2, sort_keys=True, default=list).encode())
+    for name in (PARAMS_NAME, MANIFEST_NAME):  # shipped inside a wheel: readable by every user
+        (out / name).chmod(0o644)
     return out
 
 
