@@ -244,8 +244,10 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
     lines = [
         "# drjax results" + ("" if label == "SGBM" else f" on the {label} backbone"), "",
         ("The same experiments on drjax's learned backbone: [learned/RESULTS.md]"
-         "(learned/RESULTS.md)." if label == "SGBM" else
-         "The same experiments on OpenCV's SGBM: [../RESULTS.md](../RESULTS.md)."), "",
+         "(learned/RESULTS.md); the backbone itself: [BACKBONE.md](BACKBONE.md)."
+         if label == "SGBM" else
+         "The same experiments on OpenCV's SGBM: [../RESULTS.md](../RESULTS.md); the backbone "
+         "itself: [../BACKBONE.md](../BACKBONE.md)."), "",
         "Measured by drjax itself; regenerate everything (reusing finished runs in the output "
         "folder) with:", "", "```", ctx["command"], "```", "",
         f"Hardware: {ctx['hardware']}. First run into this folder started "
