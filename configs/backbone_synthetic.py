@@ -3,8 +3,13 @@
 `drjax train --config configs/backbone_synthetic.py --workdir DIR` renders its own training set
 (seed 1, so none of its scenes is in the demo's seed-0 data set), trains with smooth L1 on
 disparity plus the cross-entropy term and photometric augmentation, checkpoints every 250 steps
-and resumes from the latest checkpoint when started again. `drjax backbone-package DIR` turns
-the finished run into the shipped weights (drjax/backbones/weights/).
+and resumes from the latest checkpoint when started again. `drjax backbone package --workdir DIR
+--out drjax/backbones/weights` turns the finished run into the shipped weights;
+`bash launch/train_backbone.sh DIR` does all of it (train, evaluate beside SGBM, package).
+
+The shipped weights: 9000 steps, 4400 s on 2 shared CPU cores (docs/BACKBONE.md): on the demo's
+held-out split EPE 2.160 px (SGBM 4.619), D1-3px 12.7 % (SGBM 12.0 %), depth error 5.067 m
+(SGBM 7.659); the training curve was still falling.
 """
 
 import default

@@ -1,5 +1,6 @@
 """configs/synthetic.py without the extensions: the paper's network (inputs Z_a, I_l, I_r^l; no
-clamp, no gate), for ablations against the synthetic default."""
+clamp, no gate). The demo's refiner on the learned backbone (`drjax demo`), and the ablation
+partner of configs/synthetic.py on SGBM."""
 
 import synthetic
 

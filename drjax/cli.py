@@ -15,7 +15,7 @@ from drjax.errors import DrjaxError
 SUBCOMMANDS = {
     "version": "print the drjax version and the JAX devices",
     "prepare": "run a backbone over a data set and write TFDS shards",
-    "train": "train the depth-refinement network",
+    "train": "train the depth-refinement network or the learned backbone (config.task)",
     "eval": "evaluate backbone and refined depth on a prepared data set",
     "kfold": "k-fold cross-validation: fine-tune and evaluate every fold",
     "experiment": "the paper's experiments: ablation, quadratic error, shading, cross-calibration",
