@@ -489,3 +489,34 @@ def test_missing_shipped_weights_say_reinstall(tmp_path, monkeypatch):
             make_backbone("learned")
     finally:
         learned.load.cache_clear()
+
+
+def test_shipped_weights_load_and_their_manifest_says_how_they_were_made():
+    import json
+
+    import numpy as np
+
+    learned.load.cache_clear()
+    manifest = json.loads((learned.WEIGHTS_DIR / learned.MANIFEST_NAME).read_text())
+    for key in ("made_by", "config", "steps", "train_wall_seconds", "machine", "data_seed",
+                "heldout", "model", "num_parameters"):
+        assert key in manifest, key
+    assert manifest["config"]["task"] == "backbone" and manifest["data_seed"] != 0
+    synthetic = manifest["heldout"]["synthetic"]
+    assert synthetic["data"]["seed"] == 0  # the demo's scenes: none was trained on
+    assert synthetic["learned"]["epe"] < synthetic["sgbm"]["epe"]
+    assert (learned.WEIGHTS_DIR / learned.PARAMS_NAME).stat().st_size < 20 * 2**20
+    backbone = make_backbone("learned")
+    assert backbone.max_disparity == 192.0
+    import jax
+
+    count = sum(int(np.size(leaf)) for leaf in jax.tree.leaves(backbone.params))
+    assert count == manifest["num_parameters"]
+    # A textured fronto-parallel pair, left(x) = right(x - 20): the shipped network finds 20 px.
+    rng = np.random.default_rng(0)
+    texture = rng.integers(0, 255, (64, 160, 3), dtype=np.uint8)
+    left, right = texture[:, :128], texture[:, 20:148]
+    disparity, valid = backbone(left, right, None)
+    assert disparity.shape == (64, 128) and np.isfinite(disparity).all()
+    assert float(np.median(disparity[8:-8, 32:-8])) == pytest.approx(20.0, abs=0.5)
+    assert valid[:, :16].sum() == 0 and valid[:, 40:].mean() > 0.9  # x - d < 0 is unmatched
