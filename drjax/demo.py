@@ -250,12 +250,6 @@ def evaluate_network_off(workdir, data_dir, out: pathlib.Path, *, progress: bool
     return result.summary
 
 
-def checkpoints_model(workdir):
-    from drjax import checkpoints
-
-    return checkpoints.load_for_inference(workdir)[0]
-
-
 def run_demo(
     out="drjax-demo",
     *,
@@ -280,7 +274,7 @@ def run_demo(
       backbone: "learned" (drjax's stereo network) or "sgbm".
       backbone_checkpoint: the learned backbone's weights (None = the shipped ones).
     """
-    from drjax import evaluate
+    from drjax import checkpoints, evaluate
     from drjax.experiments import _common
 
     started = time.perf_counter()
@@ -315,7 +309,7 @@ def run_demo(
         say("[3/4] evaluating the held-out split")
         evaluation = evaluate_held_out(workdir, data_dir, out, label=label, progress=progress)
         network_off = evaluation["network_off"]
-        clamp = getattr(checkpoints_model(workdir), "max_input_depth", None)
+        clamp = checkpoints.read_config(workdir).model.get("max_input_depth")
     with timer.stage("infer"):
         say(f"[4/4] drjax infer on {plan.infer_pairs} held-out pairs")
         report = infer_held_out(workdir, data_dir, out / "infer", count=plan.infer_pairs)

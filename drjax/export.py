@@ -105,16 +105,14 @@ def _backbone_then(refine, backbone_model, backbone_params):
     import jax
     import jax.numpy as jnp
 
-    from drjax.backbones.fill import MIN_DISPARITY
+    from drjax.backbones.stereo_net import backbone_output
 
     constants = jax.tree.map(np.asarray, backbone_params)
     max_disparity = float(backbone_model.max_disparity)
 
     def refine_pair(left, right, focal, baseline, doffs):
-        disparity = backbone_model.apply({"params": constants}, left, right)["disparity"]
-        columns = jax.lax.broadcasted_iota(jnp.float32, disparity.shape, disparity.ndim - 1)
-        valid = (columns - disparity >= 0) & (disparity < max_disparity)
-        disparity = jnp.maximum(disparity, MIN_DISPARITY)
+        raw = backbone_model.apply({"params": constants}, left, right)["disparity"]
+        disparity, valid = backbone_output(raw, max_disparity)
         return refine(left, right, disparity, focal, baseline, doffs,
                       valid.astype(jnp.float32))
 

@@ -200,9 +200,9 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
     workdir = pathlib.Path(workdir)
     task = tasks.get_task(config)
     model = build_model(config)
-    weights = None  # backbone weights to start from: init_from "shipped" or a weights folder
-    if config.train.init_from and tasks.task_name(config) == "backbone":
-        weights = task.pretrained_params(config.train.init_from, config.model)
+    # Weights the task reads itself (a backbone's "shipped" or weights folder); None = a workdir.
+    weights = (task.pretrained_params(config.train.init_from, config.model)
+               if config.train.init_from else None)
     if config.train.init_from and weights is None:  # refuse a mismatched model before any work
         checkpoints.require_same_model(checkpoints.read_config(config.train.init_from), config,
                                        where=str(config.train.init_from))
@@ -310,6 +310,7 @@ def _run_steps(state, step_fn, iterator, checkpointer, config, *, workdir, data_
     schedule = learning_rate_schedule(config.train)
     start = int(jax.device_get(state.step.addressable_data(0)))
     scores: dict = {}
+    batch_keys = tasks.get_task(config).BATCH_KEYS
     bar = tqdm(total=steps, initial=start, unit="step", desc="train", dynamic_ncols=True,
                disable=None if is_chief else True)
     with MetricsWriter(workdir, enabled=is_chief) as writer, bar:
@@ -321,7 +322,7 @@ def _run_steps(state, step_fn, iterator, checkpointer, config, *, workdir, data_
             if step == start + 1:
                 _require_batch_keys(local, config, data_dir)
             batch = distributed.global_batch(
-                {k: local[k] for k in tasks.get_task(config).BATCH_KEYS if k in local}, mesh)
+                {k: local[k] for k in batch_keys if k in local}, mesh)
             state, metrics = step_fn(state, batch)
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
             if not np.isfinite(metrics["loss"]):

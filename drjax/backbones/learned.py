@@ -186,8 +186,7 @@ class LearnedBackbone:
                 "max_disparity": self.max_disparity}
 
     def __call__(self, left, right, calibration=None):
-        from drjax.backbones.fill import MIN_DISPARITY
-        from drjax.backbones.stereo_net import MIN_SIZE
+        from drjax.backbones.stereo_net import MIN_SIZE, backbone_output
 
         left, right = np.asarray(left), np.asarray(right)
         if left.shape != right.shape or left.ndim != 3 or left.shape[-1] != 3:
@@ -201,9 +200,8 @@ class LearnedBackbone:
         if not np.all(np.isfinite(disparity)):
             raise ValueError("the learned backbone produced a non-finite disparity (damaged "
                              f"weights? {REINSTALL_HINT})")
-        columns = np.arange(width, dtype=np.float32)[None, :]
-        valid = (columns - disparity >= 0) & (disparity < self.max_disparity)
-        return np.maximum(disparity, MIN_DISPARITY).astype(np.float32), valid.astype(np.uint8)
+        disparity, valid = backbone_output(disparity, self.max_disparity)
+        return np.asarray(disparity, np.float32), np.asarray(valid, np.uint8)
 
 
 def package_weights(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:

@@ -14,21 +14,17 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
-from drjax import geometry, metrics
-
 METRICS = ("depth_error", "epe", "d1_1px", "d1_3px")
 
 
 def _image_metrics(disparity, example, mask) -> dict[str, float]:
-    camera = {k: float(np.asarray(example[k])) for k in ("focal", "baseline", "doffs")}
-    depth = np.asarray(geometry.disparity_to_depth(np.maximum(disparity, 1e-3), **camera))
-    gt = np.asarray(example["disparity_gt"], np.float32)
-    return {
-        "depth_error": float(metrics.depth_error(depth, example["depth_gt"], mask)),
-        "epe": float(metrics.end_point_error(disparity, gt, mask)),
-        "d1_1px": float(metrics.bad_pixel_rate(disparity, gt, mask, threshold=1.0)),
-        "d1_3px": float(metrics.bad_pixel_rate(disparity, gt, mask, threshold=3.0)),
-    }
+    """The backbone task's scores (drjax.tasks.backbone.disparity_scores) of one image."""
+    from drjax.tasks.backbone import disparity_scores
+
+    batch = {key: np.asarray(example[key], np.float32)[None]
+             for key in ("disparity_gt", "depth_gt", "focal", "baseline", "doffs")}
+    scores = disparity_scores(np.asarray(disparity, np.float32)[None], batch, mask[None])
+    return {name: float(scores[name]) for name in METRICS}
 
 
 def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float = 100.0,

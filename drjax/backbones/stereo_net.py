@@ -106,6 +106,24 @@ def correlation_volume(left_features: jax.Array, right_features: jax.Array,
     return jnp.stack(channels, axis=-1)
 
 
+def backbone_output(disparity: jax.Array, max_disparity: float) -> tuple[jax.Array, jax.Array]:
+    """DrStereo's disparity as the Backbone protocol wants it (pure; works with symbolic shapes).
+
+    Args:
+      disparity: (..., H, W) network disparity, pixels.
+      max_disparity: the network's search range, pixels.
+
+    Returns:
+      (disparity clamped to >= MIN_DISPARITY px so depth is finite everywhere, valid bool
+      (..., H, W): the match x - d lies inside the right image and d < max_disparity).
+    """
+    from drjax.backbones.fill import MIN_DISPARITY
+
+    columns = jax.lax.broadcasted_iota(disparity.dtype, disparity.shape, disparity.ndim - 1)
+    valid = (columns - disparity >= 0) & (disparity < max_disparity)
+    return jnp.maximum(disparity, MIN_DISPARITY), valid
+
+
 def soft_argmin(logits: jax.Array) -> jax.Array:
     """Expected disparity index under softmax(logits) over the last axis: (..., D) -> (...)."""
     probabilities = jax.nn.softmax(logits, axis=-1)

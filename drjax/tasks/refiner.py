@@ -38,6 +38,12 @@ def example_batch(crop_size, batch_size: int = 1) -> dict:
     return batch
 
 
+def pretrained_params(init_from, model_config):
+    """None: a refiner's config.train.init_from is always a training workdir, which the trainer
+    restores (and checks) itself."""
+    return None
+
+
 def init_params(model, key, batch):
     return model.init(key, **train_metrics.model_inputs(batch))["params"]
 
