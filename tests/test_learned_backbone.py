@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from drjax import checkpoints
+from drjax import checkpoints, cli
 from drjax.backbones import learned, make_backbone
 from drjax.backbones.fill import MIN_DISPARITY
 from drjax.backbones.objectives import (
@@ -520,3 +520,29 @@ def test_shipped_weights_load_and_their_manifest_says_how_they_were_made():
     assert disparity.shape == (64, 128) and np.isfinite(disparity).all()
     assert float(np.median(disparity[8:-8, 32:-8])) == pytest.approx(20.0, abs=0.5)
     assert valid[:, :16].sum() == 0 and valid[:, 40:].mean() > 0.9  # x - d < 0 is unmatched
+
+
+def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_path):
+    from drjax.commands.backbone import _previous_stage
+
+    assert _previous_stage("") is None
+    from_workdir = _previous_stage(str(trained[0]))
+    assert from_workdir["workdir"] == str(trained[0])
+    assert from_workdir["steps"] == from_workdir["total_steps"] == STEPS
+    stage1 = tmp_path / "stage1"
+    stage1.mkdir()
+    manifest = json.loads((weights_dir / "manifest.json").read_text())
+    manifest.update(made_by="bash launch/train_backbone.sh X", steps=9000,
+                    train_wall_seconds=4400.0)
+    (stage1 / "manifest.json").write_text(json.dumps(manifest))
+    from_weights = _previous_stage(str(stage1))
+    assert from_weights["weights"] == str(stage1)
+    assert from_weights["made_by"] == "bash launch/train_backbone.sh X"
+    assert from_weights["steps"] == from_weights["total_steps"] == 9000
+    assert from_weights["train_wall_seconds"] == 4400.0
+    # The CLI: a run from random init records no previous stage.
+    assert cli.main(["backbone", "package", "--workdir", str(trained[0]), "--out",
+                     str(tmp_path / "packed"), "--wall-seconds", "12"]) == 0
+    packed = json.loads((tmp_path / "packed" / "manifest.json").read_text())
+    assert packed["init_from"] is None and "total_steps" not in packed
+    assert packed["steps"] == STEPS and packed["train_wall_seconds"] == 12.0

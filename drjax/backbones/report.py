@@ -77,3 +77,67 @@ def markdown(result: Mapping, *, reference: str = "reference", title: str = "") 
         lines.append(f"| {label} | {values['epe']:.3f} | {100 * values['d1_1px']:.1f} % | "
                      f"{100 * values['d1_3px']:.1f} % | {values['depth_error']:.3f} |")
     return "\n".join(lines) + "\n"
+
+
+# The learned backbone's targets: accuracy relative to SGBM on the same held-out pairs, speed
+# and memory absolute (seconds per pair, MiB) on the machine the benchmark ran on.
+ACCURACY_TARGETS = {"epe": 1 / 3, "d1_3px": 1 / 2}
+SECTION_START = "<!-- drjax backbone targets: start (drjax backbone evaluate --publish) -->"
+SECTION_END = "<!-- drjax backbone targets: end -->"
+
+
+def targets_markdown(heldout: Mapping, bench: Mapping | None = None, *,
+                     reference: str = "sgbm", source: str = "") -> str:
+    """The learned backbone against its targets, as a markdown section.
+
+    Args:
+      heldout: `drjax backbone evaluate`'s JSON (or a manifest's "heldout"): its "synthetic"
+        part is scored against ACCURACY_TARGETS x the reference backbone's numbers.
+      bench: `drjax bench --only backbone`'s JSON, or None (then no speed rows).
+      source: where the numbers come from (a command or a file), printed under the table.
+    """
+    synthetic = heldout["synthetic"]
+    learned, ref = synthetic["learned"], synthetic[reference]
+    lines = ["## The learned backbone against its targets", "",
+             f"Held-out synthetic split: {synthetic['num_images']} pairs "
+             + ("{0}x{1}".format(*synthetic["data"]["size"]) if "data" in synthetic else "")
+             + f", per-image means, depth <= {synthetic['protocol']['max_depth']:g} m; "
+             f"{reference.upper()} measured in the same run.", "",
+             "| | learned (DrStereo) | target | met |", "|---|---|---|---|"]
+    for metric, share in ACCURACY_TARGETS.items():
+        goal = share * ref[metric]
+        scale, unit = (1.0, " px") if metric == "epe" else (100.0, " %")
+        label = {"epe": "EPE", "d1_3px": "D1-3px"}[metric]
+        lines.append(f"| {label} | {scale * learned[metric]:.3f}{unit} | <= "
+                     f"{scale * goal:.3f}{unit} ({share:.2g} x {reference.upper()}'s "
+                     f"{scale * ref[metric]:.3f}) | {'yes' if learned[metric] <= goal else 'no'} |")
+    lines.append(f"| depth error | {learned['depth_error']:.3f} m | (none; "
+                 f"{reference.upper()} {ref['depth_error']:.3f} m) | |")
+    if bench is not None and "backbone" in bench:
+        part = bench["backbone"]
+        targets, met = part.get("targets", {}), part.get("meets_targets", {})
+        for key in ("192x384_s", "375x1242_s"):
+            if key in part.get("learned", {}) and key in targets:
+                lines.append(f"| {key[:-2]} pair | {part['learned'][key]:.3f} s | <= "
+                             f"{targets[key]:g} s (SGBM {part['sgbm'][key]:.3f} s) | "
+                             f"{'yes' if met.get(key) else 'no'} |")
+        rss = part.get("learned", {}).get("peak_rss_mib_375x1242")
+        if rss is not None and "peak_rss_mib" in targets:
+            lines.append(f"| peak memory 375x1242 | {rss:.0f} MiB | <= "
+                         f"{targets['peak_rss_mib']:g} MiB | "
+                         f"{'yes' if met.get('peak_rss_mib') else 'no'} |")
+        lines += ["", f"Speed: `drjax bench --only backbone` on {bench.get('cpu', '?')}, "
+                  f"{bench.get('cpu_count', '?')} cores, {bench.get('timestamp', '')}."]
+    if source:
+        lines += ["", f"Accuracy: {source}."]
+    return "\n".join(lines) + "\n"
+
+
+def replace_section(text: str, section: str) -> str:
+    """`text` with the block between SECTION_START and SECTION_END replaced by `section`
+    (appended at the end when `text` has no such block)."""
+    block = f"{SECTION_START}\n{section.rstrip()}\n{SECTION_END}\n"
+    start, end = text.find(SECTION_START), text.find(SECTION_END)
+    if start >= 0 and end > start:
+        return text[:start] + block + text[end + len(SECTION_END):].lstrip("\n")
+    return text.rstrip("\n") + "\n\n" + block

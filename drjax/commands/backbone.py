@@ -23,6 +23,12 @@ def configure(parser):
     evaluate.add_argument("--max-depth", type=float, default=100.0)
     evaluate.add_argument("--middlebury", metavar="DIR",
                           help="Middlebury v2 scenes (e.g. shared/data/middlebury-v2)")
+    evaluate.add_argument("--publish", metavar="MARKDOWN", action="append", default=[],
+                          help="also write the targets table into this markdown file, e.g. "
+                          "docs/RESULTS.md (its earlier table is replaced; repeatable)")
+    evaluate.add_argument("--bench", metavar="JSON",
+                          help="`drjax bench --only backbone` JSON whose speeds the published "
+                          "table shows")
     package = sub.add_parser(
         "package", help="write a backbone training run as a weights folder with its manifest")
     package.add_argument("--workdir", required=True, help="drjax train --workdir of the backbone")
@@ -53,6 +59,7 @@ def run_evaluate(args) -> dict:
     from drjax.experiments import _common
 
     out = pathlib.Path(args.out)
+    bench = _read_json(args.bench, "--bench") if args.bench else None  # refused before any work
     backbone = make_backbone("learned", checkpoint=args.backbone_checkpoint)
     data_dir = _common.prepare_once(
         out / "data" / "synthetic", source="synthetic", num_examples=args.num_examples,
@@ -84,6 +91,15 @@ def run_evaluate(args) -> dict:
     results["machine"] = _machine()
     write_json(out / "backbone_eval.json", results)
     write_text_atomic(out / "backbone_eval.md", text)
+    if args.publish:
+        weights = args.backbone_checkpoint or "the shipped weights"
+        section = report.targets_markdown(
+            results, bench, reference="sgbm",
+            source=f"`drjax backbone evaluate` of {weights} on {results['machine']}")
+        for target in map(pathlib.Path, args.publish):
+            old = target.read_text() if target.is_file() else ""
+            write_text_atomic(target, report.replace_section(old, section))
+            print(f"wrote the targets table into {target}")
     print(text, end="")
     return results
 
@@ -104,6 +120,9 @@ def run_package(args) -> pathlib.Path:
         "train_wall_seconds": args.wall_seconds,
         "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None,
     }
+    extra["init_from"] = _previous_stage(config.train.init_from)
+    if extra["init_from"]:
+        extra["total_steps"] = extra["steps"] + int(extra["init_from"].get("total_steps") or 0)
     if args.evaluation:
         evaluation = json.loads(pathlib.Path(args.evaluation).read_text())
         extra["heldout"] = {
@@ -112,6 +131,37 @@ def run_package(args) -> pathlib.Path:
     path = package_weights(args.workdir, args.out, extra=extra)
     print(f"wrote {path} (params.msgpack, manifest.json)")
     return path
+
+
+def _read_json(path, flag):
+    from drjax.errors import InputError
+
+    try:
+        return json.loads(pathlib.Path(path).read_text())
+    except (OSError, ValueError) as error:
+        raise InputError(f"{flag}: not a readable JSON file ({error})", path) from None
+
+
+def _previous_stage(init_from) -> dict | None:
+    """What the run being packaged started from (config.train.init_from): for weights
+    ("shipped" or a weights folder) their manifest's provenance, for a training workdir its
+    config's steps; None for a run from random init."""
+    if not init_from:
+        return None
+    from drjax import checkpoints
+    from drjax.backbones import learned
+
+    folder = learned.WEIGHTS_DIR if str(init_from) == "shipped" else pathlib.Path(init_from)
+    manifest_path = pathlib.Path(folder) / learned.MANIFEST_NAME
+    if manifest_path.is_file():
+        manifest = json.loads(manifest_path.read_text())
+        keys = ("made_by", "steps", "total_steps", "train_wall_seconds", "data", "data_seed",
+                "heldout", "machine")
+        return {"weights": str(init_from), **{k: manifest[k] for k in keys if k in manifest},
+                "total_steps": manifest.get("total_steps") or manifest.get("steps")}
+    config = checkpoints.read_config(init_from)
+    return {"workdir": str(init_from), "steps": int(config.train.steps),
+            "total_steps": int(config.train.steps), "data": config.data.auto_prepare.to_dict()}
 
 
 def run(args) -> int:

@@ -147,8 +147,20 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
         (docs / "results").mkdir(parents=True, exist_ok=True)
         for name in FIGURES:
             shutil.copyfile(figures_dir / f"{name}.png", docs / "results" / f"{name}.png")
-        evaluate.write_text_atomic(docs / "RESULTS.md", text)
+        evaluate.write_text_atomic(docs / "RESULTS.md", _keep_targets(docs / "RESULTS.md", text))
     return path
+
+
+def _keep_targets(old_path: pathlib.Path, text: str) -> str:
+    """`text` carrying over the backbone-targets table that `drjax backbone evaluate
+    --publish` wrote into the page it replaces (that table is not this command's to remake)."""
+    from drjax.backbones import report
+
+    old = old_path.read_text() if old_path.is_file() else ""
+    start, end = old.find(report.SECTION_START), old.find(report.SECTION_END)
+    if start < 0 or end < start:
+        return text
+    return report.replace_section(text, old[start + len(report.SECTION_START):end])
 
 
 def shown_command(argv, root: pathlib.Path | None = None) -> str:

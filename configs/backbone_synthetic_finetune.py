@@ -1,0 +1,22 @@
+"""Second stage of the shipped DrStereo weights: fine-tunes a first-stage run on a larger set.
+
+The first stage (configs/backbone_synthetic.py, 9000 steps on 1000 pairs) was still improving
+when its schedule ended, and its held-out EPE sat well above its training EPE. This stage starts
+from its weights (`config.train.init_from`: a first-stage workdir, a weights folder, or "shipped"),
+renders twice the scenes (2000 pairs, seed 1, so still none of the demo's seed-0 scenes) and runs
+a second cosine cycle at half the first stage's peak learning rate.
+
+`bash launch/train_backbone.sh DIR` runs both stages, scores the result beside SGBM and packages it.
+"""
+
+import backbone_synthetic
+
+
+def get_config():
+    config = backbone_synthetic.get_config()
+    config.data.auto_prepare.num_examples = 2000
+    config.train.init_from = "shipped"
+    config.train.steps = 7000
+    config.train.learning_rate = 5e-4
+    config.train.warmup_steps = 100
+    return config

@@ -1,0 +1,100 @@
+"""The learned backbone's targets table (drjax.backbones.report) and `drjax backbone evaluate
+--publish`, which writes it into a markdown page such as docs/RESULTS.md."""
+
+import contextlib
+import io
+import json
+
+import pytest
+from _tiny_backbone import write_tiny_weights
+
+from drjax import cli
+from drjax.backbones import report
+from drjax.experiments.results import _keep_targets
+
+
+def heldout(learned_epe, learned_d1, sgbm_epe=4.5, sgbm_d1=0.12):
+    return {"synthetic": {
+        "num_images": 40, "data": {"size": [192, 384]},
+        "protocol": {"max_depth": 100.0, "per_image_means": True},
+        "learned": {"epe": learned_epe, "d1_3px": learned_d1, "d1_1px": 0.2, "depth_error": 4.0},
+        "sgbm": {"epe": sgbm_epe, "d1_3px": sgbm_d1, "d1_1px": 0.18, "depth_error": 7.6}}}
+
+
+BENCH = {"cpu": "Test CPU", "cpu_count": 2, "timestamp": "2026-12-16T05:00:00+00:00",
+         "backbone": {"learned": {"192x384_s": 0.08, "375x1242_s": 2.5,
+                                  "peak_rss_mib_375x1242": 800.0},
+                      "sgbm": {"192x384_s": 0.03, "375x1242_s": 0.12},
+                      "targets": {"192x384_s": 0.25, "375x1242_s": 2.0, "peak_rss_mib": 2048},
+                      "meets_targets": {"192x384_s": True, "375x1242_s": False,
+                                        "peak_rss_mib": True}}}
+
+
+def test_targets_table_compares_with_a_share_of_sgbm():
+    text = report.targets_markdown(heldout(1.4, 0.07), BENCH, source="a test")
+    rows = {line.split("|")[1].strip(): line for line in text.splitlines()
+            if line.startswith("| ") and not line.startswith("| |")}
+    assert "| 1.400 px | <= 1.500 px (0.33 x SGBM's 4.500) | yes |" in rows["EPE"]
+    assert "| 7.000 % | <= 6.000 % (0.5 x SGBM's 12.000) | no |" in rows["D1-3px"]
+    assert "| 0.080 s | <= 0.25 s (SGBM 0.030 s) | yes |" in rows["192x384 pair"]
+    assert "| 2.500 s | <= 2 s (SGBM 0.120 s) | no |" in rows["375x1242 pair"]
+    assert "| 800 MiB | <= 2048 MiB | yes |" in rows["peak memory 375x1242"]
+    assert "40 pairs 192x384" in text and "Test CPU, 2 cores" in text
+    assert text.rstrip().endswith("Accuracy: a test.")
+    # Without a benchmark: the accuracy rows only.
+    assert "pair |" not in report.targets_markdown(heldout(1.0, 0.05))
+
+
+def test_replace_section_appends_once_then_replaces():
+    page = "# Results\n\nsome text\n"
+    first = report.replace_section(page, "table one\n")
+    assert first.startswith(page.rstrip("\n") + "\n\n" + report.SECTION_START)
+    second = report.replace_section(first + "tail\n", "table two")
+    assert second.count(report.SECTION_START) == second.count(report.SECTION_END) == 1
+    assert "table two" in second and "table one" not in second
+    assert second.endswith(report.SECTION_END + "\ntail\n")
+
+
+def test_regenerated_results_page_keeps_the_published_targets(tmp_path):
+    page = tmp_path / "RESULTS.md"
+    page.write_text(report.replace_section("# old page\n", "the targets"))
+    kept = _keep_targets(page, "# new page\n")
+    assert kept.startswith("# new page") and "old page" not in kept
+    assert kept.count("the targets") == 1 and report.SECTION_END in kept
+    assert _keep_targets(tmp_path / "missing.md", "# new page\n") == "# new page\n"
+
+
+def test_evaluate_publishes_the_targets_table(tmp_path):
+    weights = write_tiny_weights(tmp_path / "weights")
+    page = tmp_path / "RESULTS.md"
+    page.write_text(report.replace_section("# results\n", "stale table"))
+    bench = tmp_path / "bench.json"
+    bench.write_text(json.dumps(BENCH))
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = cli.main(["backbone", "evaluate", "--out", str(tmp_path / "eval"),
+                         "--backbone-checkpoint", str(weights), "--num-examples", "10",
+                         "--height", "48", "--width", "96", "--publish", str(page),
+                         "--bench", str(bench)])
+    assert code == 0, out.getvalue()
+    scores = json.loads((tmp_path / "eval" / "backbone_eval.json").read_text())
+    assert scores["synthetic"]["num_images"] >= 1
+    text = page.read_text()
+    assert text.startswith("# results") and "stale table" not in text
+    assert text.count(report.SECTION_START) == 1
+    epe = scores["synthetic"]["learned"]["epe"]
+    assert f"| EPE | {epe:.3f} px |" in text
+    assert "| 375x1242 pair | 2.500 s |" in text
+    assert f"of {weights} on" in text
+
+
+def test_evaluate_refuses_an_unreadable_bench_before_any_work(tmp_path):
+    bench = tmp_path / "bench.json"
+    bench.write_text("{not json")
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = cli.main(["backbone", "evaluate", "--out", str(tmp_path / "eval"),
+                         "--bench", str(bench), "--publish", str(tmp_path / "R.md")])
+    assert code != 0
+    assert f"{bench}: --bench: not a readable JSON file" in err.getvalue()
+    assert not (tmp_path / "eval").exists()
