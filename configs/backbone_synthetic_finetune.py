@@ -16,7 +16,7 @@ def get_config():
     config = backbone_synthetic.get_config()
     config.data.auto_prepare.num_examples = 2000
     config.train.init_from = "shipped"
-    config.train.steps = 7000
+    config.train.steps = 6000
     config.train.learning_rate = 5e-4
     config.train.warmup_steps = 100
     return config

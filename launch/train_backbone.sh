@@ -2,7 +2,7 @@
 # Reproduces the learned-backbone weights drjax ships (drjax/backbones/weights/) from nothing,
 # in two stages:
 #   1. configs/backbone_synthetic.py: DrStereo from random init, 9000 steps on 1000 pairs;
-#   2. configs/backbone_synthetic_finetune.py: from stage 1's weights, 7000 steps on 2000 pairs.
+#   2. configs/backbone_synthetic_finetune.py: from stage 1's weights, 6000 steps on 2000 pairs.
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Interrupted? Run the same command again: each stage resumes from its latest
