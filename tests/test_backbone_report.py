@@ -79,6 +79,9 @@ def test_evaluate_publishes_the_targets_table(tmp_path):
     assert code == 0, out.getvalue()
     scores = json.loads((tmp_path / "eval" / "backbone_eval.json").read_text())
     assert scores["synthetic"]["num_images"] >= 1
+    shares = [r["pixel_share"] for r in scores["synthetic"]["by_disparity"]["learned"]]
+    assert len(shares) == 5 and sum(shares) == pytest.approx(1.0)
+    assert "| disparity (px) | share of pixels |" in (tmp_path / "eval" / "backbone_eval.md").read_text()
     text = page.read_text()
     assert text.startswith("# results") and "stale table" not in text
     assert text.count(report.SECTION_START) == 1
@@ -98,3 +101,23 @@ def test_evaluate_refuses_an_unreadable_bench_before_any_work(tmp_path):
     assert code != 0
     assert f"{bench}: --bench: not a readable JSON file" in err.getvalue()
     assert not (tmp_path / "eval").exists()
+
+
+def test_disparity_ranges_pool_pixels_per_true_disparity():
+    import numpy as np
+
+    gt = np.array([[4.0, 6.0, 20.0, 70.0]], np.float32)
+    example = {"disparity_gt": gt, "depth_gt": 100.0 / gt, "doffs": 0.0}
+    predicted = gt + np.array([[0.5, -0.5, 4.0, 0.0]], np.float32)
+    mask = np.array([[True, True, True, False]])
+    rows = report.disparity_ranges(predicted, example, mask)
+    assert [row["pixels"] for row in rows] == [2, 0, 1, 0, 0]
+    assert rows[0]["abs_error"] == pytest.approx(1.0) and rows[0]["bad_3px"] == 0
+    assert rows[2]["abs_error"] == pytest.approx(4.0) and rows[2]["bad_3px"] == 1
+    # Z = f b / d with f b = 100: |100/4.5 - 25| + |100/5.5 - 100/6|.
+    assert rows[0]["depth_abs_error"] == pytest.approx(abs(100 / 4.5 - 25) + abs(100 / 5.5 - 100 / 6),
+                                                       rel=1e-5)
+    pooled = report._pooled_ranges([rows, rows])
+    assert pooled[0]["pixel_share"] == pytest.approx(2 / 3) and pooled[0]["epe"] == pytest.approx(0.5)
+    assert pooled[2]["d1_3px"] == 1.0 and np.isnan(pooled[1]["epe"])
+    assert pooled[-1]["high"] is None and pooled[-1]["low"] == 64.0

@@ -15,6 +15,52 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 METRICS = ("depth_error", "epe", "d1_1px", "d1_3px")
+# True-disparity ranges (px) of the breakdown: far (small disparity) to near. The far ones hold
+# most pixels and, since depth error grows as Z^2 eps_d / (f b), most of the metres.
+DISPARITY_EDGES = (0.0, 8.0, 16.0, 32.0, 64.0, float("inf"))
+
+
+def disparity_ranges(disparity, example, mask, edges=DISPARITY_EDGES) -> list[dict]:
+    """Pixel sums per true-disparity range [edges[i], edges[i+1]) of one image.
+
+    Args:
+      disparity: (H, W) predicted disparity, px. example: "disparity_gt" (H, W) px,
+        "depth_gt" (H, W) m and optionally "doffs" (px, default 0). mask: (H, W) bool, the
+        pixels scored.
+
+    Returns:
+      one dict per range: "pixels", "abs_error" (sum of |d - d_gt|, px), "bad_3px" (count of
+      errors > 3 px), "depth_abs_error" (sum of |Z - Z_gt|, m).
+    """
+    disparity = np.asarray(disparity, np.float64)
+    gt = np.asarray(example["disparity_gt"], np.float64)
+    depth_gt = np.asarray(example["depth_gt"], np.float64)
+    error = np.abs(disparity - gt)
+    doffs = float(np.asarray(example.get("doffs", 0.0)))
+    # Z (d + doffs) = f b for both, so the prediction's depth follows from the true one.
+    depth = depth_gt * (gt + doffs) / np.maximum(disparity + doffs, 1e-3)
+    rows = []
+    for low, high in zip(edges[:-1], edges[1:]):
+        inside = np.asarray(mask, bool) & (gt >= low) & (gt < high)
+        rows.append({"pixels": int(inside.sum()), "abs_error": float(error[inside].sum()),
+                     "bad_3px": int((error[inside] > 3.0).sum()),
+                     "depth_abs_error": float(np.abs(depth - depth_gt)[inside].sum())})
+    return rows
+
+
+def _pooled_ranges(per_image: list[list[dict]], edges=DISPARITY_EDGES) -> list[dict]:
+    """Pixel-pooled EPE, D1-3px and depth error per range, with each range's pixel share."""
+    total = sum(row["pixels"] for image in per_image for row in image) or 1
+    pooled = []
+    for index, (low, high) in enumerate(zip(edges[:-1], edges[1:])):
+        rows = [image[index] for image in per_image]
+        pixels = sum(row["pixels"] for row in rows)
+        mean = (lambda key: sum(row[key] for row in rows) / pixels) if pixels else (
+            lambda key: float("nan"))
+        pooled.append({"low": low, "high": None if np.isinf(high) else high, "pixel_share": pixels / total,
+                       "epe": mean("abs_error"), "d1_3px": mean("bad_3px"),
+                       "depth_error": mean("depth_abs_error")})
+    return pooled
 
 
 def _image_metrics(disparity, example, mask) -> dict[str, float]:
@@ -42,13 +88,15 @@ def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float
 
     from drjax.evaluate import evaluation_mask_for
 
-    rows = []
+    rows, ranges = [], {"learned": [], reference: []}
     for example in tqdm(examples, desc="backbones", unit="img", disable=None if progress else True):
         mask, used = evaluation_mask_for(example, max_depth=max_depth, max_disparity=None)
         started = time.perf_counter()
         disparity, _ = backbone(np.asarray(example["left"]), np.asarray(example["right"]), None)
         seconds = time.perf_counter() - started
         name = example["id"].decode() if isinstance(example["id"], bytes) else str(example["id"])
+        ranges["learned"].append(disparity_ranges(disparity, example, mask))
+        ranges[reference].append(disparity_ranges(example["disparity_backbone"], example, mask))
         rows.append({
             "id": name, "num_pixels": int(mask.sum()), "max_disparity": used,
             "seconds": seconds,
@@ -62,6 +110,7 @@ def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float
     for method in ("learned", reference):
         result[method] = {m: float(np.mean([row[method][m] for row in counted])) if counted
                           else float("nan") for m in METRICS}
+    result["by_disparity"] = {method: _pooled_ranges(images) for method, images in ranges.items()}
     # The first call compiles the network for the image size; later calls are the speed.
     steady = [row["seconds"] for row in rows[1:]] or [row["seconds"] for row in rows]
     result["seconds_per_pair"] = float(np.median(steady)) if steady else float("nan")
@@ -76,6 +125,18 @@ def markdown(result: Mapping, *, reference: str = "reference", title: str = "") 
         values = result[method]
         lines.append(f"| {label} | {values['epe']:.3f} | {100 * values['d1_1px']:.1f} % | "
                      f"{100 * values['d1_3px']:.1f} % | {values['depth_error']:.3f} |")
+    if "by_disparity" in result:
+        lines += ["", "By true disparity (pixels pooled over the images; EPE px / D1-3px / depth "
+                  "error m):", "", f"| disparity (px) | share of pixels | learned | {reference} |",
+                  "|---|---|---|---|"]
+        for ours, theirs in zip(result["by_disparity"]["learned"],
+                                result["by_disparity"][reference]):
+            span = (f">= {ours['low']:g}" if ours["high"] is None
+                    else f"{ours['low']:g}-{ours['high']:g}")
+            cell = lambda v: (f"{v['epe']:.2f} / {100 * v['d1_3px']:.1f} % / "  # noqa: E731
+                              f"{v['depth_error']:.2f}")
+            lines.append(f"| {span} | {100 * ours['pixel_share']:.1f} % | {cell(ours)} | "
+                         f"{cell(theirs)} |")
     return "\n".join(lines) + "\n"
 
 
