@@ -502,6 +502,10 @@ def test_shipped_weights_load_and_their_manifest_says_how_they_were_made():
                 "heldout", "model", "num_parameters"):
         assert key in manifest, key
     assert manifest["config"]["task"] == "backbone" and manifest["data_seed"] != 0
+    stage = manifest.get("init_from")
+    if stage:  # fine-tuned: the stage it started from was not trained on the demo's scenes either
+        assert stage["data_seed"] != 0
+        assert manifest["total_steps"] == manifest["steps"] + stage["total_steps"]
     synthetic = manifest["heldout"]["synthetic"]
     assert synthetic["data"]["seed"] == 0  # the demo's scenes: none was trained on
     assert synthetic["learned"]["epe"] < synthetic["sgbm"]["epe"]
