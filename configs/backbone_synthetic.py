@@ -7,9 +7,10 @@ and resumes from the latest checkpoint when started again. `drjax backbone packa
 --out drjax/backbones/weights` turns the finished run into the shipped weights;
 `bash launch/train_backbone.sh DIR` does all of it (train, evaluate beside SGBM, package).
 
-The shipped weights: 9000 steps, 4400 s on 2 shared CPU cores (docs/BACKBONE.md): on the demo's
-held-out split EPE 2.160 px (SGBM 4.619), D1-3px 12.7 % (SGBM 12.0 %), depth error 5.067 m
-(SGBM 7.659); the training curve was still falling.
+Stage 1 of the shipped weights (stage 2: configs/backbone_synthetic_finetune.py): 9000 steps,
+4400 s on 2 shared CPU cores (docs/BACKBONE.md): on the demo's held-out split EPE 2.160 px (SGBM
+4.619), D1-3px 12.7 % (SGBM 12.0 %), depth error 5.067 m (SGBM 7.659); after stage 2, 1.809 px,
+10.3 %, 4.014 m.
 """
 
 import default

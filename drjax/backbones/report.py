@@ -133,8 +133,8 @@ def markdown(result: Mapping, *, reference: str = "reference", title: str = "") 
                                 result["by_disparity"][reference]):
             span = (f">= {ours['low']:g}" if ours["high"] is None
                     else f"{ours['low']:g}-{ours['high']:g}")
-            cell = lambda v: (f"{v['epe']:.2f} / {100 * v['d1_3px']:.1f} % / "  # noqa: E731
-                              f"{v['depth_error']:.2f}")
+            cell = lambda v: "-" if v["pixel_share"] == 0 else (  # noqa: E731
+                f"{v['epe']:.2f} / {100 * v['d1_3px']:.1f} % / {v['depth_error']:.2f}")
             lines.append(f"| {span} | {100 * ours['pixel_share']:.1f} % | {cell(ours)} | "
                          f"{cell(theirs)} |")
     return "\n".join(lines) + "\n"
