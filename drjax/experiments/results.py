@@ -340,8 +340,9 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
          "are of another kind (unmatched pixels filled along rows, near-zero disparities)."
          if label == "SGBM" else
          f"- The backbone ({label}) is drjax's own small stereo network, trained on this "
-         "synthetic world (other scenes, seed 1) for 75 minutes on 2 CPU cores: smaller and "
-         "less trained than the paper's LEAStereo or RAFT-Stereo."),
+         "synthetic world (other scenes, seed 1) for hours on 2 CPU cores, not days on GPUs "
+         "(docs/BACKBONE.md): smaller and less trained than the paper's LEAStereo or "
+         "RAFT-Stereo."),
         "- The synthetic world is not SceneFlow; four Middlebury scenes are not KITTI's 200; "
         "with few test images the means are noisy (see the per-fold rows).",
     ]
