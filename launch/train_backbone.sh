@@ -6,7 +6,7 @@
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Interrupted? Run the same command again: each stage resumes from its latest
-# checkpoint, and a finished stage is not run again.
+# checkpoint, and a finished stage only scores its held-out split again.
 #
 #   bash launch/train_backbone.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 2)
 set -euo pipefail

@@ -57,9 +57,9 @@ def _pooled_ranges(per_image: list[list[dict]], edges=DISPARITY_EDGES) -> list[d
         pixels = sum(row["pixels"] for row in rows)
         mean = (lambda key: sum(row[key] for row in rows) / pixels) if pixels else (
             lambda key: float("nan"))
-        pooled.append({"low": low, "high": None if np.isinf(high) else high, "pixel_share": pixels / total,
-                       "epe": mean("abs_error"), "d1_3px": mean("bad_3px"),
-                       "depth_error": mean("depth_abs_error")})
+        pooled.append({"low": low, "high": None if np.isinf(high) else high,
+                       "pixel_share": pixels / total, "epe": mean("abs_error"),
+                       "d1_3px": mean("bad_3px"), "depth_error": mean("depth_abs_error")})
     return pooled
 
 
@@ -192,6 +192,12 @@ def targets_markdown(heldout: Mapping, bench: Mapping | None = None, *,
     if source:
         lines += ["", f"Accuracy: {source}."]
     return "\n".join(lines) + "\n"
+
+
+def published_section(text: str) -> str | None:
+    """The block between SECTION_START and SECTION_END in `text`, or None when it has none."""
+    start, end = text.find(SECTION_START), text.find(SECTION_END)
+    return text[start + len(SECTION_START):end] if 0 <= start < end else None
 
 
 def replace_section(text: str, section: str) -> str:

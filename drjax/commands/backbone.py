@@ -150,11 +150,11 @@ def _previous_stage(init_from) -> dict | None:
         return None
     from drjax import checkpoints
     from drjax.backbones import learned
+    from drjax.tasks.backbone import SHIPPED
 
-    folder = learned.WEIGHTS_DIR if str(init_from) == "shipped" else pathlib.Path(init_from)
-    manifest_path = pathlib.Path(folder) / learned.MANIFEST_NAME
-    if manifest_path.is_file():
-        manifest = json.loads(manifest_path.read_text())
+    folder = learned.WEIGHTS_DIR if str(init_from) == SHIPPED else pathlib.Path(init_from)
+    if (folder / learned.MANIFEST_NAME).is_file():
+        manifest = learned._read_manifest(folder)
         keys = ("made_by", "steps", "total_steps", "train_wall_seconds", "data", "data_seed",
                 "heldout", "machine")
         return {"weights": str(init_from), **{k: manifest[k] for k in keys if k in manifest},

@@ -156,11 +156,8 @@ def _keep_targets(old_path: pathlib.Path, text: str) -> str:
     --publish` wrote into the page it replaces (that table is not this command's to remake)."""
     from drjax.backbones import report
 
-    old = old_path.read_text() if old_path.is_file() else ""
-    start, end = old.find(report.SECTION_START), old.find(report.SECTION_END)
-    if start < 0 or end < start:
-        return text
-    return report.replace_section(text, old[start + len(report.SECTION_START):end])
+    section = report.published_section(old_path.read_text()) if old_path.is_file() else None
+    return text if section is None else report.replace_section(text, section)
 
 
 def shown_command(argv, root: pathlib.Path | None = None) -> str:
