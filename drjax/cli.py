@@ -22,6 +22,7 @@ SUBCOMMANDS = {
     "infer": "refine depth for your own stereo pairs from a checkpoint",
     "export": "serialise the inference function with jax.export",
     "backbone": "the learned stereo backbone: evaluate it beside SGBM, package its weights",
+    "refiner": "the refiner's weights: package a training run as a weights folder",
     "demo": "the main job: synthetic data, learned backbone, training, evaluation and inference",
     "bench": "speed benchmark of drjax against its PyTorch twin",
 }

@@ -35,6 +35,7 @@ from drjax.errors import ConfigError
 SMOKE_OVERRIDES = (
     "data.crop_size=(32, 64)", "model.features=(8, 16)", "train.batch_size=4",
     "train.warmup_steps=2", "train.log_every=2", "train.checkpoint_every=1000",
+    "train.init_from=",  # the shipped refiner has the full-size network
 )
 
 
@@ -167,15 +168,39 @@ def _held_out_pairs(data_dir, folder: pathlib.Path, count: int) -> list[dict]:
 
 
 # The refiner config each backbone's demo trains by default (see `default_config`).
-DEFAULT_CONFIGS = {"learned": "synthetic_paper", "sgbm": "synthetic"}
+DEFAULT_CONFIGS = {"learned": "synthetic_paper_finetune", "sgbm": "synthetic"}
+FROM_SCRATCH_CONFIGS = {"learned": "synthetic_paper", "sgbm": "synthetic"}
 
 
-def default_config(backbone: str) -> str:
-    """The paper's refiner on the learned backbone; on SGBM the extensions (backbone_valid
+def default_config(backbone: str, *, from_scratch: bool = False) -> str:
+    """The paper's refiner on the learned backbone, fine-tuned from the shipped pretrained
+    refiner (from random weights with `from_scratch`); on SGBM the extensions (backbone_valid
     input, 100 m clamp) that measured best there (configs/synthetic.py)."""
     if backbone not in DEFAULT_CONFIGS:
         raise ConfigError(f"--backbone must be one of {tuple(DEFAULT_CONFIGS)}, got {backbone!r}")
-    return DEFAULT_CONFIGS[backbone]
+    return (FROM_SCRATCH_CONFIGS if from_scratch else DEFAULT_CONFIGS)[backbone]
+
+
+def _refiner_start(config, *, say, backbone_checkpoint=None) -> str:
+    """What the demo's refiner starts from, in words; notes a pretrained refiner made on another
+    backbone than the demo's (fine-tuning goes on: its training split adapts it)."""
+    from drjax.models import pretrained
+
+    init_from = str(config.train.get("init_from") or "")
+    if not init_from:
+        return "trained from random weights"
+    folder = pretrained.resolve(init_from)  # missing shipped weights: fail before any work
+    if folder is None:
+        return f"fine-tuned from the training run {init_from}"
+    manifest = pretrained.read_manifest(folder)
+    made_on = (manifest.get("backbone") or {}).get("checkpoint")
+    if backbone_checkpoint is not None and made_on != backbone_checkpoint:
+        say(f"note: the pretrained refiner in {folder} was trained on the backbone "
+            f"{made_on or 'shipped with drjax'}, not {backbone_checkpoint}; fine-tuning adapts it")
+    data = manifest.get("data") or {}
+    where = "the shipped pretrained refiner" if init_from == pretrained.SHIPPED else str(folder)
+    return (f"fine-tuned from {where} ({manifest.get('steps')} steps on "
+            f"{data.get('num_examples', '?')} synthetic scenes of seed {data.get('seed', '?')})")
 
 
 def infer_held_out(workdir, data_dir, out: pathlib.Path, *, count: int):
@@ -259,6 +284,7 @@ def run_demo(
     overrides: Sequence[str] = (),
     backbone: str = "learned",
     backbone_checkpoint: str | None = None,
+    from_scratch: bool = False,
     progress: bool = True,
     say: Callable[[str], None] = lambda text: print(text, file=sys.stderr),
 ) -> dict[str, Any]:
@@ -268,11 +294,12 @@ def run_demo(
       out: output folder (created).
       minutes: wall-clock budget; more minutes buy more data and training steps.
       smoke: a tiny data set and network (seconds; for tests).
-      config: config file or configs/ name (default: configs/synthetic_paper.py on the
-        learned backbone, configs/synthetic.py on SGBM).
+      config: config file or configs/ name (default: configs/synthetic_paper_finetune.py on
+        the learned backbone, configs/synthetic.py on SGBM).
       overrides: "key=value" config overrides applied last.
       backbone: "learned" (drjax's stereo network) or "sgbm".
       backbone_checkpoint: the learned backbone's weights (None = the shipped ones).
+      from_scratch: train the refiner from random weights (config.train.init_from="").
     """
     from drjax import checkpoints, evaluate
     from drjax.experiments import _common
@@ -280,10 +307,12 @@ def run_demo(
     started = time.perf_counter()
     out = pathlib.Path(out).absolute()
     out.mkdir(parents=True, exist_ok=True)
-    config = config or default_config(backbone)
+    config = config or default_config(backbone, from_scratch=from_scratch)
     if backbone_checkpoint is not None and backbone != "learned":
         raise ConfigError("--backbone-checkpoint applies to --backbone learned")
-    base = _common.load_config(config, list(SMOKE_OVERRIDES if smoke else ()) + list(overrides))
+    base = _common.load_config(config, list(SMOKE_OVERRIDES if smoke else ())
+                               + (["train.init_from="] if from_scratch else []) + list(overrides))
+    start_from = _refiner_start(base, say=say, backbone_checkpoint=backbone_checkpoint)
     plan = make_plan(minutes, smoke=smoke, config=base)
     timer = _common.Timer(out)
     label = {"learned": "learned (DrStereo)", "sgbm": "SGBM"}[backbone]
@@ -335,6 +364,7 @@ def run_demo(
                  "against it.)")
     lines += [
         "",
+        f"Refiner: {start_from}.",
         f"drjax demo finished in {elapsed / 60:.1f} min. Everything is under {out}:",
         f"  data set        {data_dir}",
         f"  checkpoint      {workdir}   (drjax infer --checkpoint {workdir} ...)",
@@ -347,4 +377,5 @@ def run_demo(
         f"  timings         {out / 'timings.json'}",
     ]
     return {"summary": summary, "table": table, "text": "\n".join(lines), "out": out,
-            "seconds": elapsed, "infer": report, "quadratic": evaluation["quadratic"]}
+            "seconds": elapsed, "infer": report, "quadratic": evaluation["quadratic"],
+            "refiner_start": start_from}

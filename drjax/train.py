@@ -200,7 +200,7 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
     workdir = pathlib.Path(workdir)
     task = tasks.get_task(config)
     model = build_model(config)
-    # Weights the task reads itself (a backbone's "shipped" or weights folder); None = a workdir.
+    # Weights the task reads itself ("shipped" or a weights folder); None = a training workdir.
     weights = (task.pretrained_params(config.train.init_from, config.model)
                if config.train.init_from else None)
     if config.train.init_from and weights is None:  # refuse a mismatched model before any work

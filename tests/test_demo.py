@@ -113,6 +113,8 @@ def test_smoke_demo_on_the_learned_backbone_reports_network_off(tmp_path, capsys
     assert info["backbone"] == "learned" and info["max_disparity"] == 32.0
     config = json.loads((out / "runs" / "multiplicative" / "config.json").read_text())
     assert config["model"]["extra_inputs"] == [] and config["model"]["max_input_depth"] is None
+    # The smoke network is smaller than the shipped refiner: it starts from random weights.
+    assert config["train"]["init_from"] == "" and "Refiner: trained from random weights" in printed
     for depth in (out / "infer" / "output").glob("*.backbone.npy"):
         assert np.isfinite(np.load(depth)).all()
 
@@ -122,3 +124,22 @@ def test_demo_refuses_an_unknown_backbone_and_a_checkpoint_for_sgbm(tmp_path):
         demo.run_demo(tmp_path, smoke=True, backbone="psmnet")
     with pytest.raises(ConfigError, match="--backbone-checkpoint applies to --backbone learned"):
         demo.run_demo(tmp_path, smoke=True, backbone="sgbm", backbone_checkpoint="x")
+
+
+def test_the_demo_fine_tunes_the_shipped_refiner_and_says_so(tmp_path):
+    from drjax.experiments import _common
+    from drjax.models import pretrained
+
+    assert demo.default_config("learned") == "synthetic_paper_finetune"
+    assert demo.default_config("learned", from_scratch=True) == "synthetic_paper"
+    assert demo.default_config("sgbm", from_scratch=True) == "synthetic"
+    config = _common.load_config(demo.default_config("learned"))
+    notes = []
+    said = demo._refiner_start(config, say=notes.append)
+    steps = pretrained.read_manifest(pretrained.WEIGHTS_DIR)["steps"]
+    assert said.startswith(f"fine-tuned from the shipped pretrained refiner ({steps} steps on ")
+    assert notes == []
+    demo._refiner_start(config, say=notes.append, backbone_checkpoint=str(tmp_path))
+    assert len(notes) == 1 and str(tmp_path) in notes[0] and "fine-tuning adapts it" in notes[0]
+    config.train.init_from = ""
+    assert demo._refiner_start(config, say=notes.append) == "trained from random weights"

@@ -11,35 +11,23 @@ Weights come from one of three places:
 from __future__ import annotations
 
 import functools
-import json
 import pathlib
 
 import numpy as np
 
+from drjax import weights_folder
 from drjax.errors import CheckpointError, InputError
 
 WEIGHTS_DIR = pathlib.Path(__file__).parent / "weights"
-MANIFEST_NAME = "manifest.json"
-PARAMS_NAME = "params.msgpack"
+MANIFEST_NAME = weights_folder.MANIFEST_NAME
+PARAMS_NAME = weights_folder.PARAMS_NAME
 ARCHITECTURE = "DrStereo"
 REINSTALL_HINT = ("reinstall drjax (pip install --force-reinstall drjax) or retrain the weights "
                   "with `bash launch/train_backbone.sh`")
 
 
 def _read_manifest(folder: pathlib.Path) -> dict:
-    path = folder / MANIFEST_NAME
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise CheckpointError(f"{path}: unreadable backbone manifest ({err})") from err
-    if not isinstance(manifest, dict) or not isinstance(manifest.get("model"), dict):
-        raise CheckpointError(f"{path}: not a {ARCHITECTURE} backbone manifest (a JSON object "
-                              "with a 'model' object expected)")
-    if manifest.get("architecture") != ARCHITECTURE or "model" not in manifest:
-        raise CheckpointError(
-            f"{path}: not a {ARCHITECTURE} backbone (architecture "
-            f"{manifest.get('architecture')!r}); a learned backbone needs DrStereo weights")
-    return manifest
+    return weights_folder.read_manifest(folder, architecture=ARCHITECTURE, what="backbone")
 
 
 def _template(model):
@@ -54,8 +42,6 @@ def _template(model):
 
 
 def _load_weights_folder(folder: pathlib.Path):
-    from flax import serialization
-
     from drjax.errors import ConfigError
     from drjax.tasks.backbone import build_model
 
@@ -65,27 +51,9 @@ def _load_weights_folder(folder: pathlib.Path):
     except ConfigError as err:
         raise CheckpointError(f"{folder / MANIFEST_NAME}: its model does not build ({err})"
                               ) from err
-    path = folder / PARAMS_NAME
-    try:
-        raw = serialization.msgpack_restore(path.read_bytes())
-        params = serialization.from_state_dict(_template(model), raw)
-    except OSError as err:
-        raise CheckpointError(f"{path}: cannot read the backbone weights ({err})") from err
-    except Exception as err:  # msgpack / tree-structure errors: wrong or damaged file
-        raise CheckpointError(f"{path}: weights do not fit the {ARCHITECTURE} its manifest "
-                              f"describes ({type(err).__name__}: {str(err)[:160]})") from err
-    _require_same_shapes(params, _template(model), path)
+    params = weights_folder.read_params(folder, _template(model), architecture=ARCHITECTURE,
+                                        what="backbone")
     return model, params, manifest
-
-
-def _require_same_shapes(params, template, where) -> None:
-    import jax
-
-    got = jax.tree.map(np.shape, params)
-    want = jax.tree.map(np.shape, template)
-    if got != want:
-        raise CheckpointError(f"{where}: weights have other shapes than the {ARCHITECTURE} its "
-                              "config describes (a checkpoint of another architecture?)")
 
 
 def _load_workdir(workdir: pathlib.Path):
@@ -207,29 +175,13 @@ class LearnedBackbone:
 def package_weights(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
     """Writes the latest checkpoint of a backbone training `workdir` as a weights folder
     (params.msgpack + manifest.json with the model config, step and `extra`) in `out_dir`."""
-    from flax import serialization
-
     from drjax import checkpoints
-    from drjax.data.formats import atomic_write_bytes
 
-    model, params, manifest = _load_workdir(pathlib.Path(workdir))
+    _, params, _ = _load_workdir(pathlib.Path(workdir))
     saved = checkpoints.read_config(workdir)
-    out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    import jax
-
-    host = jax.tree.map(np.asarray, params)
-    atomic_write_bytes(out / PARAMS_NAME, serialization.msgpack_serialize(
-        serialization.to_state_dict(host)))
-    manifest = {"architecture": ARCHITECTURE, "model": saved.model.to_dict(),
-                "config": saved.to_dict(),
-                "num_parameters": int(sum(np.size(v) for v in jax.tree.leaves(host))),
-                **(extra or {})}
-    atomic_write_bytes(out / MANIFEST_NAME,
-                       json.dumps(manifest, indent=2, sort_keys=True, default=list).encode())
-    for name in (PARAMS_NAME, MANIFEST_NAME):  # shipped inside a wheel: readable by every user
-        (out / name).chmod(0o644)
-    return out
+    return weights_folder.write(out_dir, params, {
+        "architecture": ARCHITECTURE, "model": saved.model.to_dict(), "config": saved.to_dict(),
+        **(extra or {})})
 
 
 load.cache_clear = _load.cache_clear  # type: ignore[attr-defined]

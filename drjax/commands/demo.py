@@ -16,8 +16,12 @@ def configure(parser):
                         help="--backbone learned: other weights (a weights folder or a backbone "
                         "training workdir)")
     parser.add_argument("--config", default=None,
-                        help="config file or configs/ name (default: configs/synthetic_paper.py "
-                        "on the learned backbone, configs/synthetic.py on sgbm)")
+                        help="config file or configs/ name (default: "
+                        "configs/synthetic_paper_finetune.py on the learned backbone, "
+                        "configs/synthetic.py on sgbm)")
+    parser.add_argument("--from-scratch", action="store_true",
+                        help="train the refiner from random weights instead of fine-tuning the "
+                        "pretrained refiner drjax ships (config.train.init_from)")
     parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                         help="config override, e.g. --override train.batch_size=4 (repeatable)")
     parser.add_argument("--smoke", action="store_true",
@@ -29,6 +33,7 @@ def run(args) -> int:
 
     result = demo.run_demo(args.out, minutes=args.minutes, smoke=args.smoke, config=args.config,
                            overrides=args.override, backbone=args.backbone,
-                           backbone_checkpoint=args.backbone_checkpoint)
+                           backbone_checkpoint=args.backbone_checkpoint,
+                           from_scratch=args.from_scratch)
     print(result["text"])
     return 0

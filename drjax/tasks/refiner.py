@@ -39,9 +39,13 @@ def example_batch(crop_size, batch_size: int = 1) -> dict:
 
 
 def pretrained_params(init_from, model_config):
-    """None: a refiner's config.train.init_from is always a training workdir, which the trainer
-    restores (and checks) itself."""
-    return None
+    """The params to fine-tune from when config.train.init_from names refiner weights ("shipped"
+    or a weights folder, drjax.models.pretrained); None for a training workdir, which the
+    trainer restores (and checks) itself."""
+    from drjax.models import pretrained
+
+    folder = pretrained.resolve(init_from)
+    return None if folder is None else pretrained.load_params(folder, model_config)
 
 
 def init_params(model, key, batch):

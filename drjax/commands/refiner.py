@@ -1,0 +1,47 @@
+"""`drjax refiner package`: turn a refiner training run into a weights folder (what drjax ships
+in drjax/models/weights/ and what config.train.init_from fine-tunes from)."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+
+def configure(parser):
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    package = sub.add_parser(
+        "package", help="write a refiner training run as a weights folder with its manifest")
+    package.add_argument("--workdir", required=True, help="drjax train --workdir of the refiner")
+    package.add_argument("--out", required=True, help="weights folder to write")
+    package.add_argument("--command", dest="made_by", help="the command that made the weights")
+    package.add_argument("--wall-seconds", type=float, help="training wall time to record")
+
+
+def run_package(args) -> pathlib.Path:
+    from drjax import checkpoints
+    from drjax.commands.backbone import _machine
+    from drjax.data import pipeline
+    from drjax.models import pretrained
+
+    config = checkpoints.read_config(args.workdir)
+    final = pathlib.Path(args.workdir) / "final_metrics.json"
+    data_dir = config.data.dir or None
+    info = pipeline.dataset_info(str(data_dir)) if data_dir else {}
+    extra = {
+        "made_by": args.made_by or f"drjax train --config configs/synthetic_paper.py "
+                                   f"--workdir {args.workdir}",
+        "data": {key: info.get(key) for key in ("source", "num_examples", "seed", "image_shape",
+                                               "backbone", "backbone_checkpoint")
+                 if key in info} or config.data.auto_prepare.to_dict(),
+        "machine": _machine(),
+        "train_wall_seconds": args.wall_seconds,
+        "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None,
+    }
+    path = pretrained.package(args.workdir, args.out, extra=extra)
+    print(f"wrote {path} (params.msgpack, manifest.json)")
+    return path
+
+
+def run(args) -> int:
+    run_package(args)
+    return 0

@@ -1,0 +1,94 @@
+"""Refiner weights to fine-tune from: the pretrained refiner shipped with drjax, or a folder.
+
+The shipped refiner (drjax/models/weights/) is the paper's network (configs/synthetic_paper.py)
+trained by `bash launch/pretrain_refiner.sh` on the learned backbone's disparities over
+synthetic scenes of a seed of their own (neither the backbone's training scenes nor the demo's),
+so that `drjax demo` fine-tunes a refiner that has already seen thousands of steps of the
+backbone's errors instead of starting from random weights on 2 CPU cores. Its manifest says
+what made it: the command, config, steps, wall time, machine, data seed, the backbone.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import ml_collections
+import numpy as np
+
+from drjax import weights_folder
+from drjax.errors import CheckpointError
+
+WEIGHTS_DIR = pathlib.Path(__file__).parent / "weights"
+SHIPPED = "shipped"  # config.train.init_from naming the refiner weights shipped with drjax
+ARCHITECTURE = "DepthRefiner"
+REINSTALL_HINT = ("reinstall drjax (pip install --force-reinstall drjax) or retrain them with "
+                  "`bash launch/pretrain_refiner.sh`")
+
+
+def resolve(init_from) -> pathlib.Path | None:
+    """The weights folder that config.train.init_from names ("shipped" or a folder with a
+    manifest.json), or None when it names a training workdir."""
+    if str(init_from) == SHIPPED:
+        if not weights_folder.is_weights_folder(WEIGHTS_DIR):
+            raise CheckpointError(f"{WEIGHTS_DIR}: the shipped refiner weights are missing (a "
+                                  f"broken install); {REINSTALL_HINT}")
+        return WEIGHTS_DIR
+    path = pathlib.Path(init_from).expanduser()
+    return path if weights_folder.is_weights_folder(path) else None
+
+
+def read_manifest(folder) -> dict:
+    return weights_folder.read_manifest(folder, architecture=ARCHITECTURE, what="refiner")
+
+
+def _template(model) -> dict:
+    import jax
+
+    from drjax import train_metrics
+    from drjax.tasks.refiner import example_batch
+
+    batch = example_batch((64, 64))
+    shapes = jax.eval_shape(
+        lambda: model.init(jax.random.key(0), **train_metrics.model_inputs(batch))["params"])
+    return jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+
+
+def load_params(folder, model_config):
+    """The refiner params in weights `folder`, checked against `model_config` (the config
+    that fine-tunes them): CheckpointError naming the differing model keys."""
+    from drjax import checkpoints
+    from drjax.models import build_model
+
+    manifest = read_manifest(folder)
+    checkpoints.require_same_model(
+        ml_collections.ConfigDict({"task": "refiner", "model": manifest["model"]}),
+        ml_collections.ConfigDict({"task": "refiner", "model": _as_dict(model_config)}),
+        where=str(folder))
+    model = build_model(manifest["model"])
+    return weights_folder.read_params(folder, _template(model), architecture=ARCHITECTURE,
+                                      what="refiner")
+
+
+def package(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
+    """Writes the latest checkpoint of a refiner training `workdir` as a weights folder, with
+    its config, the backbone it was trained on (backbone.json) and `extra` in the manifest."""
+    from drjax import checkpoints, tasks
+
+    saved = checkpoints.read_config(workdir)
+    if tasks.task_name(saved) != "refiner":
+        raise CheckpointError(f"{workdir}: holds a checkpoint of task "
+                              f"{tasks.task_name(saved)!r}, not a refiner")
+    params, _ = checkpoints.restore_params(workdir)
+    checkpointer = checkpoints.Checkpointer(workdir, async_save=False)
+    try:
+        step = checkpointer.latest_step()
+    finally:
+        checkpointer.close()
+    return weights_folder.write(out_dir, params, {
+        "architecture": ARCHITECTURE, "model": saved.model.to_dict(), "config": saved.to_dict(),
+        "backbone": checkpoints.read_backbone_record(workdir), "steps": step,
+        "planned_steps": int(saved.train.steps), **(extra or {})})
+
+
+def _as_dict(section) -> dict:
+    return section.to_dict() if hasattr(section, "to_dict") else dict(section)

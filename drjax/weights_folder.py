@@ -1,0 +1,85 @@
+"""Weights folders: params.msgpack (a Flax state dict) + manifest.json (what made them).
+
+The format of the weights drjax ships inside the package (the learned backbone's in
+drjax/backbones/weights/, the pretrained refiner's in drjax/models/weights/) and of what
+`drjax backbone package` / `drjax refiner package` write. Loadable with Flax and no Orbax.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+
+from drjax.errors import CheckpointError
+
+MANIFEST_NAME = "manifest.json"
+PARAMS_NAME = "params.msgpack"
+
+
+def is_weights_folder(path) -> bool:
+    path = pathlib.Path(path)
+    return (path / MANIFEST_NAME).is_file()
+
+
+def read_manifest(folder, *, architecture: str, what: str) -> dict:
+    """The manifest of `folder`; CheckpointError unless it describes `architecture` weights.
+
+    `what` names the weights in messages (e.g. "backbone", "refiner")."""
+    path = pathlib.Path(folder) / MANIFEST_NAME
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise CheckpointError(f"{path}: unreadable {what} manifest ({err})") from err
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("model"), dict):
+        raise CheckpointError(f"{path}: not a {architecture} {what} manifest (a JSON object "
+                              "with a 'model' object expected)")
+    if manifest.get("architecture") != architecture:
+        raise CheckpointError(
+            f"{path}: not a {architecture} {what} (architecture "
+            f"{manifest.get('architecture')!r}); {architecture} weights are needed")
+    return manifest
+
+
+def read_params(folder, template, *, architecture: str, what: str):
+    """The params in folder/params.msgpack, in the tree and shapes of `template` (numpy
+    leaves); CheckpointError for a missing, damaged or differently shaped file."""
+    import jax
+    from flax import serialization
+
+    path = pathlib.Path(folder) / PARAMS_NAME
+    try:
+        raw = serialization.msgpack_restore(path.read_bytes())
+        params = serialization.from_state_dict(template, raw)
+    except OSError as err:
+        raise CheckpointError(f"{path}: cannot read the {what} weights ({err})") from err
+    except Exception as err:  # msgpack / tree-structure errors: wrong or damaged file
+        raise CheckpointError(f"{path}: weights do not fit the {architecture} its manifest "
+                              f"describes ({type(err).__name__}: {str(err)[:160]})") from err
+    if jax.tree.map(np.shape, params) != jax.tree.map(np.shape, template):
+        raise CheckpointError(f"{path}: weights have other shapes than the {architecture} its "
+                              "config describes (a checkpoint of another architecture?)")
+    return params
+
+
+def write(out_dir, params, manifest: dict) -> pathlib.Path:
+    """Writes `params` and `manifest` (plus "num_parameters") into `out_dir`, atomically and
+    world-readable (a folder shipped inside a wheel is read by every user)."""
+    import jax
+    from flax import serialization
+
+    from drjax.data.formats import atomic_write_bytes
+
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    host = jax.tree.map(np.asarray, params)
+    atomic_write_bytes(out / PARAMS_NAME, serialization.msgpack_serialize(
+        serialization.to_state_dict(host)))
+    manifest = {**manifest,
+                "num_parameters": int(sum(np.size(v) for v in jax.tree.leaves(host)))}
+    atomic_write_bytes(out / MANIFEST_NAME,
+                       json.dumps(manifest, indent=2, sort_keys=True, default=list).encode())
+    for name in (PARAMS_NAME, MANIFEST_NAME):
+        (out / name).chmod(0o644)
+    return out

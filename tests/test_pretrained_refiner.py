@@ -1,0 +1,114 @@
+"""The pretrained refiner: packaging a run as a weights folder, fine-tuning from it
+(config.train.init_from), the shipped weights, and the errors for wrong or missing weights."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from _train_fakes import FakeTrainIterator, fake_examples
+from drjax import checkpoints, cli
+from drjax.configuration import load_config
+from drjax.errors import CheckpointError
+from drjax.models import pretrained
+from drjax.train import train_and_evaluate
+
+
+def _train(workdir, *overrides):
+    config = load_config("configs/smoke.py", ["--config.eval.max_examples=1", *overrides])
+    train_and_evaluate(config, workdir, train_iterator=FakeTrainIterator(batch_size=4),
+                       eval_examples=lambda: fake_examples(1))
+    return config
+
+
+@pytest.fixture(scope="module")
+def weights(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pretrained")
+    _train(root / "run")
+    out = root / "weights"
+    assert cli.main(["refiner", "package", "--workdir", str(root / "run"), "--out", str(out),
+                     "--command", "made by the test", "--wall-seconds", "1.5"]) == 0
+    return root / "run", out
+
+
+def _head(params):
+    return np.asarray(params["UNet_0"]["residual_head"]["kernel"])
+
+
+def test_package_writes_the_latest_params_and_a_manifest(weights):
+    run, out = weights
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["architecture"] == "DepthRefiner"
+    assert manifest["model"]["features"] == [8, 16]
+    assert manifest["steps"] == 6 and manifest["made_by"] == "made by the test"
+    assert manifest["train_wall_seconds"] == 1.5
+    trained, _ = checkpoints.restore_params(run)
+    assert manifest["num_parameters"] == sum(np.size(v) for v in jax.tree.leaves(trained))
+    config = load_config("configs/smoke.py")
+    loaded = pretrained.load_params(out, config.model)
+    np.testing.assert_array_equal(_head(loaded), _head(trained))
+
+
+def test_fine_tuning_starts_from_the_weights_folder(weights, tmp_path):
+    run, out = weights
+    tiny = ("--config.train.steps=2", "--config.train.learning_rate=1e-12")
+    config = _train(tmp_path / "tuned", f"--config.train.init_from={out}", *tiny)
+    _train(tmp_path / "scratch", *tiny)
+    tuned, _ = checkpoints.restore_params(tmp_path / "tuned")
+    scratch, _ = checkpoints.restore_params(tmp_path / "scratch")
+    start, _ = checkpoints.restore_params(run)
+    # A vanishing learning rate: the fine-tuned run still holds the packaged weights, while
+    # the run from random weights keeps its zero-initialised head.
+    assert float(np.abs(_head(start)).max()) > 1e-4
+    np.testing.assert_allclose(_head(tuned), _head(start), atol=1e-8)
+    assert float(np.abs(_head(scratch)).max()) < 1e-8
+    assert config.train.init_from == str(out)
+
+
+def test_weights_of_another_model_are_refused_naming_the_keys(weights, tmp_path):
+    _, out = weights
+    with pytest.raises(CheckpointError, match=r"model.features: saved \[8, 16\] vs \[8, 32\]"):
+        _train(tmp_path / "other", f"--config.train.init_from={out}",
+               "--config.model.features=(8, 32)")
+    assert not (tmp_path / "other" / "checkpoints").exists() or not any(
+        (tmp_path / "other" / "checkpoints").iterdir())
+
+
+def test_damaged_or_foreign_weights_name_the_file(weights, tmp_path):
+    _, out = weights
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "manifest.json").write_text((out / "manifest.json").read_text())
+    (broken / "params.msgpack").write_bytes(b"\x00\x01garbage")
+    config = load_config("configs/smoke.py")
+    with pytest.raises(CheckpointError, match=r"params.msgpack: .*(do not fit|cannot read)"):
+        pretrained.load_params(broken, config.model)
+    manifest = json.loads((out / "manifest.json").read_text())
+    (broken / "manifest.json").write_text(json.dumps({**manifest, "architecture": "DrStereo"}))
+    with pytest.raises(CheckpointError, match="not a DepthRefiner refiner .*'DrStereo'"):
+        pretrained.load_params(broken, config.model)
+
+
+def test_shipped_refiner_fits_the_demo_config_and_says_what_made_it():
+    from drjax.experiments import _common
+
+    folder = pretrained.resolve(pretrained.SHIPPED)
+    assert folder == pretrained.WEIGHTS_DIR
+    manifest = pretrained.read_manifest(folder)
+    for key in ("made_by", "steps", "machine", "train_wall_seconds", "data", "backbone"):
+        assert manifest.get(key), key
+    assert manifest["backbone"]["name"] == "learned"
+    assert manifest["data"]["seed"] not in (0, 1)  # not the demo's scenes nor the backbone's
+    config = _common.load_config("synthetic_paper_finetune")
+    assert config.train.init_from == pretrained.SHIPPED
+    params = pretrained.load_params(folder, config.model)
+    assert float(np.abs(_head(params)).max()) > 0  # trained: the zero-initialised head moved
+    assert (folder / "params.msgpack").stat().st_size < 20e6
+
+
+def test_missing_shipped_refiner_says_how_to_reinstall(monkeypatch, tmp_path):
+    monkeypatch.setattr(pretrained, "WEIGHTS_DIR", tmp_path / "gone")
+    with pytest.raises(CheckpointError, match="shipped refiner weights are missing.*reinstall"):
+        pretrained.resolve(pretrained.SHIPPED)
+    assert pretrained.resolve(tmp_path) is None  # a folder without a manifest: a workdir
