@@ -243,13 +243,38 @@ def evaluate_held_out(workdir, data_dir, out: pathlib.Path, *, label: str, progr
                                          progress=progress)
     network_off = evaluate_network_off(workdir, data_dir, out, progress=progress)
     result.summary["network_off"] = network_off["refined"]
+    before = evaluate_before_fine_tuning(workdir, data_dir, out, progress=progress)
+    if before is not None:
+        result.summary["before_fine_tuning"] = before["refined"]
     written = {"eval": evaluate.write_evaluation(result, out / "eval", label=label)}
     pixels = pool.arrays()
     quadratic = analysis.quadratic_analysis(pixels["gt"], pixels["backbone"], pixels["refined"])
     written["quadratic"] = analysis.write_quadratic(quadratic, out / "quadratic", label=label)
     written["shading"] = analysis.write_shading(rows, out / "shading", label=label)
     return {"summary": result.summary, "written": written, "quadratic": quadratic,
-            "network_off": network_off}
+            "network_off": network_off, "before_fine_tuning": before}
+
+
+def evaluate_before_fine_tuning(workdir, data_dir, out: pathlib.Path, *, progress: bool
+                                ) -> dict | None:
+    """The held-out scores of the pretrained refiner the run fine-tuned (config.train.init_from
+    naming weights, such as the shipped ones) as it was before the demo's training, written to
+    eval/before_fine_tuning.json; None for a run from random weights or from a workdir."""
+    from drjax import checkpoints, evaluate
+    from drjax.data import pipeline
+    from drjax.models import pretrained
+
+    model, _, config = checkpoints.load_for_inference(workdir)
+    init_from = config.train.get("init_from")
+    folder = pretrained.resolve(init_from) if init_from else None
+    if folder is None:
+        return None
+    params = pretrained.load_params(folder, config.model)
+    result = evaluate.evaluate(model, params,
+                               pipeline.iterate_examples(str(data_dir), split="test"),
+                               progress=progress)
+    evaluate.write_json(out / "eval" / "before_fine_tuning.json", result.summary)
+    return result.summary
 
 
 def evaluate_network_off(workdir, data_dir, out: pathlib.Path, *, progress: bool) -> dict:
@@ -347,6 +372,8 @@ def run_demo(
     off_label = (f"{label}, clamp at {clamp:g} m only" if clamp is not None
                  else f"{label}, network off")
     rows[off_label] = network_off
+    if evaluation["before_fine_tuning"] is not None:
+        rows[f"{label}, pretrained refiner before fine-tuning"] = evaluation["before_fine_tuning"]
     table = evaluate.markdown_table(rows)
     elapsed = time.perf_counter() - started
     lines = [
@@ -362,6 +389,11 @@ def run_demo(
     lines.append(f"(Second row: the refiner with its network output zeroed, i.e. {what}; "
                  f"the network itself changes depth error by {off_change * 100:+.1f} % "
                  "against it.)")
+    if evaluation["before_fine_tuning"] is not None:
+        before = evaluation["before_fine_tuning"]["refined"]["depth_error"]
+        tuned = evaluate.relative_change(before, summary["refined"]["depth_error"])
+        lines.append(f"(Third row: the pretrained refiner before this run's fine-tuning, depth "
+                     f"error {before:.3f} m; the fine-tuning changes it by {tuned * 100:+.1f} %.)")
     lines += [
         "",
         f"Refiner: {start_from}.",
