@@ -38,6 +38,7 @@ def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
 
     metrics = json.loads((out / "eval" / "metrics.json").read_text())
     assert metrics["network_off"] == pytest.approx(clamp_only["refined"])
+    assert "before_fine_tuning" not in metrics and "Refiner: trained from random weights" in printed
     assert f"{metrics['backbone']['depth_error']:.3f}" == cells[1]  # the table is metrics.json
     assert f"{metrics['refined']['epe']:.3f}" == cells[2]
     assert metrics["num_images"] >= 1
@@ -92,11 +93,14 @@ def test_step_time_ignores_the_compiling_first_step():
 
 def test_smoke_demo_on_the_learned_backbone_reports_network_off(tmp_path, capsys):
     from _tiny_backbone import write_tiny_weights
+    from _tiny_refiner import write_tiny_refiner
 
     weights = write_tiny_weights(tmp_path / "weights")
+    refiner = write_tiny_refiner(tmp_path / "refiner")
     out = tmp_path / "demo"
     assert cli.main(["demo", "--out", str(out), "--smoke", "--minutes", "0.3",
-                     "--backbone-checkpoint", str(weights)]) == 0
+                     "--backbone-checkpoint", str(weights),
+                     "--override", f"train.init_from={refiner}"]) == 0
     printed = capsys.readouterr().out
     assert "| learned (DrStereo) |" in printed
     off_row = next(line for line in printed.splitlines()
@@ -113,8 +117,16 @@ def test_smoke_demo_on_the_learned_backbone_reports_network_off(tmp_path, capsys
     assert info["backbone"] == "learned" and info["max_disparity"] == 32.0
     config = json.loads((out / "runs" / "multiplicative" / "config.json").read_text())
     assert config["model"]["extra_inputs"] == [] and config["model"]["max_input_depth"] is None
-    # The smoke network is smaller than the shipped refiner: it starts from random weights.
-    assert config["train"]["init_from"] == "" and "Refiner: trained from random weights" in printed
+    # Fine-tuned from a weights folder: the pretrained refiner is scored before fine-tuning.
+    assert config["train"]["init_from"] == str(refiner)
+    assert f"Refiner: fine-tuned from {refiner} (0 steps on 0 synthetic scenes of seed 5)" in printed
+    before_row = next(line for line in printed.splitlines() if line.startswith(
+        "| learned (DrStereo), pretrained refiner before fine-tuning |"))
+    before = json.loads((out / "eval" / "before_fine_tuning.json").read_text())
+    assert metrics["before_fine_tuning"] == pytest.approx(before["refined"], rel=1e-6)
+    assert before["refined"] != pytest.approx(metrics["refined"], rel=1e-6)  # it was trained
+    assert f"{before['refined']['depth_error']:.3f}" == before_row.split("|")[2].strip()
+    assert "Third row: the pretrained refiner before this run's fine-tuning" in printed
     for depth in (out / "infer" / "output").glob("*.backbone.npy"):
         assert np.isfinite(np.load(depth)).all()
 

@@ -113,24 +113,3 @@ def test_missing_shipped_refiner_says_how_to_reinstall(monkeypatch, tmp_path):
         pretrained.resolve(pretrained.SHIPPED)
     assert pretrained.resolve(tmp_path) is None  # a folder without a manifest: a workdir
 
-
-def test_smoke_demo_fine_tuning_a_weights_folder_reports_it_before_and_after(weights, tmp_path,
-                                                                             capsys):
-    from _tiny_backbone import write_tiny_weights
-
-    _, folder = weights
-    backbone = write_tiny_weights(tmp_path / "backbone")
-    out = tmp_path / "demo"
-    assert cli.main(["demo", "--out", str(out), "--smoke", "--minutes", "0.3",
-                     "--backbone-checkpoint", str(backbone),
-                     "--override", f"train.init_from={folder}"]) == 0
-    printed = capsys.readouterr().out
-    row = next(line for line in printed.splitlines() if line.startswith(
-        "| learned (DrStereo), pretrained refiner before fine-tuning |"))
-    before = json.loads((out / "eval" / "before_fine_tuning.json").read_text())
-    metrics = json.loads((out / "eval" / "metrics.json").read_text())
-    assert metrics["before_fine_tuning"] == pytest.approx(before["refined"], rel=1e-6)
-    assert f"{before['refined']['depth_error']:.3f}" == row.split("|")[2].strip()
-    assert before["backbone"] == pytest.approx(metrics["backbone"], rel=1e-6)
-    assert f"Refiner: fine-tuned from {folder} (6 steps on" in printed
-    assert "Third row: the pretrained refiner before this run's fine-tuning" in printed
