@@ -67,7 +67,13 @@ def write_backbone_record(workdir, data_dir) -> pathlib.Path | None:
 
 def read_backbone_record(workdir) -> dict | None:
     """The backbone a refiner checkpoint was trained on (see write_backbone_record), or None
-    for a checkpoint written before drjax recorded it."""
+    for a checkpoint written before drjax recorded it. `workdir` may also be refiner weights
+    ("shipped" or a weights folder), whose manifest records it."""
+    from drjax.models import pretrained
+
+    folder = pretrained.resolve(workdir)
+    if folder is not None:
+        return pretrained.read_manifest(folder).get("backbone")
     path = pathlib.Path(workdir) / BACKBONE_RECORD_NAME
     if not path.is_file():
         return None
@@ -175,8 +181,14 @@ def restore_params(workdir, *, sharding=None, config=None):
 
 
 def load_for_inference(workdir):
-    """(model, params, config) from the latest checkpoint in `workdir`, on the local devices."""
+    """(model, params, config) from the latest checkpoint in `workdir`, on the local devices;
+    or from refiner weights ("shipped": the pretrained refiner drjax ships, or a weights
+    folder, drjax.models.pretrained)."""
+    from drjax.models import pretrained
     from drjax.train import build_model
 
+    folder = pretrained.resolve(workdir)
+    if folder is not None:
+        return pretrained.load_for_inference(folder)
     params, config = restore_params(workdir)
     return build_model(config), params, config

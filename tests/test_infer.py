@@ -419,3 +419,24 @@ def test_infer_on_the_learned_backbone_writes_depth(tmp_path, checkpoint):
     assert code == 0
     depth = np.load(next((tmp_path / "out").glob("*.npy")))
     assert depth.shape == (40, 72) and np.isfinite(depth).all() and (depth > 0).all()
+
+
+def test_infer_with_the_shipped_refiner_needs_no_training(tmp_path, capsys):
+    from drjax import checkpoints
+    from drjax.models import pretrained
+
+    model, _, config = checkpoints.load_for_inference(pretrained.SHIPPED)
+    assert model.features == tuple(config.model.features) and model.mode == "multiplicative"
+    assert checkpoints.read_backbone_record(pretrained.SHIPPED)["name"] == "learned"
+    write_pair(tmp_path / "in", "p", height=64, width=128, shift=6)
+    code = cli.main(["infer", "--checkpoint", "shipped", "--left",
+                     str(tmp_path / "in" / "*_left.png"), "--right",
+                     str(tmp_path / "in" / "*_right.png"), "--focal", str(FOCAL), "--baseline",
+                     str(BASELINE), "--out", str(tmp_path / "out"), "--format", "npy",
+                     "--save-backbone"])
+    assert code == 0
+    assert "warning" not in capsys.readouterr().err  # the recorded backbone: the shipped one
+    depth = np.load(tmp_path / "out" / "p_left.npy")
+    backbone = np.load(tmp_path / "out" / "p_left.backbone.npy")
+    assert depth.shape == (64, 128) and np.isfinite(depth).all() and (depth > 0).all()
+    assert not np.allclose(depth, backbone)  # the pretrained network changes the depth

@@ -9,7 +9,10 @@ FORMAT_HELP = "comma-separated output formats (default: all): npy,png16,pfm,ply,
 
 
 def configure(parser):
-    parser.add_argument("--checkpoint", required=True, help="training workdir (drjax train --workdir)")
+    parser.add_argument("--checkpoint", required=True,
+                        help="training workdir (drjax train --workdir), refiner weights folder "
+                        "(drjax refiner package), or 'shipped': the pretrained refiner drjax "
+                        "ships, trained on the learned backbone")
     parser.add_argument("--left", required=True, help="glob of left images, e.g. 'scenes/*/im0.png'")
     parser.add_argument("--right", required=True, help="glob of right images, matched to the left ones")
     calib = parser.add_argument_group("calibration (a file, or --focal and --baseline)")

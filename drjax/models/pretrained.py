@@ -10,6 +10,7 @@ what made it: the command, config, steps, wall time, machine, data seed, the bac
 
 from __future__ import annotations
 
+import json
 import pathlib
 
 import ml_collections
@@ -67,6 +68,22 @@ def load_params(folder, model_config):
     model = build_model(manifest["model"])
     return weights_folder.read_params(folder, _template(model), architecture=ARCHITECTURE,
                                       what="refiner")
+
+
+def load_for_inference(folder):
+    """(DepthRefiner, params on the first local device, config) from weights `folder`; the
+    config is the one the weights were trained with (its model only, for older manifests)."""
+    import jax
+
+    from drjax import configuration
+    from drjax.models import build_model
+
+    manifest = read_manifest(folder)
+    saved = manifest.get("config") or {"task": "refiner", "model": manifest["model"]}
+    config = configuration.from_json(json.dumps(saved))
+    params = load_params(folder, manifest["model"])
+    params = jax.device_put(params, jax.local_devices()[0])
+    return build_model(manifest["model"]), params, config
 
 
 def package(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
