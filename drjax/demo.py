@@ -24,6 +24,7 @@ set and a finished run.
 from __future__ import annotations
 
 import dataclasses
+import os
 import pathlib
 import sys
 import time
@@ -194,7 +195,8 @@ def _refiner_start(config, *, say, backbone_checkpoint=None) -> str:
         return f"fine-tuned from the training run {init_from}"
     manifest = pretrained.read_manifest(folder)
     made_on = (manifest.get("backbone") or {}).get("checkpoint")
-    if backbone_checkpoint is not None and made_on != backbone_checkpoint:
+    if backbone_checkpoint is not None and (
+            made_on is None or os.path.abspath(made_on) != os.path.abspath(backbone_checkpoint)):
         say(f"note: the pretrained refiner in {folder} was trained on the backbone "
             f"{made_on or 'shipped with drjax'}, not {backbone_checkpoint}; fine-tuning adapts it")
     data = manifest.get("data") or {}
@@ -263,14 +265,15 @@ def evaluate_before_fine_tuning(workdir, data_dir, out: pathlib.Path, *, progres
     from drjax import checkpoints, evaluate
     from drjax.data import pipeline
     from drjax.models import pretrained
+    from drjax.train import build_model
 
-    model, _, config = checkpoints.load_for_inference(workdir)
+    config = checkpoints.read_config(workdir)  # the fine-tuned params are not needed here
     init_from = config.train.get("init_from")
     folder = pretrained.resolve(init_from) if init_from else None
     if folder is None:
         return None
     params = pretrained.load_params(folder, config.model)
-    result = evaluate.evaluate(model, params,
+    result = evaluate.evaluate(build_model(config), params,
                                pipeline.iterate_examples(str(data_dir), split="test"),
                                progress=progress)
     evaluate.write_json(out / "eval" / "before_fine_tuning.json", result.summary)

@@ -63,7 +63,7 @@ def load_params(folder, model_config):
     manifest = read_manifest(folder)
     checkpoints.require_same_model(
         ml_collections.ConfigDict({"task": "refiner", "model": manifest["model"]}),
-        ml_collections.ConfigDict({"task": "refiner", "model": _as_dict(model_config)}),
+        ml_collections.ConfigDict({"task": "refiner", "model": model_config}),
         where=str(folder))
     model = build_model(manifest["model"])
     return weights_folder.read_params(folder, _template(model), architecture=ARCHITECTURE,
@@ -105,7 +105,3 @@ def package(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
         "architecture": ARCHITECTURE, "model": saved.model.to_dict(), "config": saved.to_dict(),
         "backbone": checkpoints.read_backbone_record(workdir), "steps": step,
         "planned_steps": int(saved.train.steps), **(extra or {})})
-
-
-def _as_dict(section) -> dict:
-    return section.to_dict() if hasattr(section, "to_dict") else dict(section)
