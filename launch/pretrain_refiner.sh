@@ -2,25 +2,32 @@
 # Reproduces the pretrained refiner drjax ships (drjax/models/weights/) from nothing:
 #   1. drjax prepare: 1200 synthetic 192x384 scenes of seed 2 through the shipped learned
 #      backbone (scenes neither the demo, seed 0, nor the backbone's training, seed 1, uses);
-#   2. drjax train --config configs/refiner_pretrain.py: the paper's refiner, 5000 steps;
-#   3. drjax refiner package: the weights with their manifest.
-# Interrupted? Run the same command again: the data set is reused and training resumes from
-# its latest checkpoint (every 250 steps).
+#   2. stage 1, configs/refiner_pretrain.py: the paper's refiner, 5000 steps from random weights;
+#   3. drjax prepare: 2400 scenes of the same seed (the first 1200 are stage 1's);
+#   4. stage 2, configs/refiner_pretrain_finetune.py: 4000 steps from stage 1's weights;
+#   5. drjax refiner package: the weights with their manifest.
+# Interrupted? Run the same command again: the data sets are reused and each stage resumes from
+# its latest checkpoint (every 250 steps); a finished stage is skipped.
 #
-#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]
+#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 2)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 workdir="${1:-runs/refiner_pretrain}"
 shift || true
 out="${DRJAX_REFINER_WEIGHTS_OUT:-drjax/models/weights}"
-data="$workdir/data"
-if [ ! -f "$data/dataset_info.json" ]; then
-  drjax prepare --source synthetic --backbone learned --data-dir "$data" \
-    --num-examples 1200 --height 192 --width 384 --seed 2 --overwrite
-fi
+prepare() {  # DATA_DIR NUM_EXAMPLES
+  if [ ! -f "$1/dataset_info.json" ]; then
+    drjax prepare --source synthetic --backbone learned --data-dir "$1" \
+      --num-examples "$2" --height 192 --width 384 --seed 2 --overwrite
+  fi
+}
 started=$(date +%s)
+prepare "$workdir/data" 1200
 drjax train --config configs/refiner_pretrain.py --workdir "$workdir/train" \
-  --config.data.dir="$data" "$@"
+  --config.data.dir="$workdir/data"
+prepare "$workdir/data2" 2400
+drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage2" \
+  --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/train" "$@"
 trained=$(( $(date +%s) - started ))
-drjax refiner package --workdir "$workdir/train" --out "$out" --wall-seconds "$trained" \
+drjax refiner package --workdir "$workdir/stage2" --out "$out" --wall-seconds "$trained" \
   --command "bash launch/pretrain_refiner.sh $workdir $*"

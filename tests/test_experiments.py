@@ -235,3 +235,34 @@ def test_results_command_shows_paths_relative_to_the_repository(tmp_path):
     assert shown == ("experiment results --out runs/r --middlebury=../shared/data --steps 5 "
                      "/etc/hosts")
     assert str(tmp_path) not in shown
+
+
+def test_the_shipped_pretrained_refiner_is_scored_only_on_its_own_backbone(monkeypatch):
+    from drjax.configuration import load_config
+    from drjax.data import pipeline
+    from drjax.experiments import default
+
+    paper = load_config("configs/synthetic_paper.py").model
+    datasets = {"learned": {"backbone": "learned", "backbone_checkpoint": None},
+                "sgbm": {"backbone": "sgbm"},
+                "other": {"backbone": "learned", "backbone_checkpoint": "/elsewhere/weights"}}
+    monkeypatch.setattr(pipeline, "dataset_info", lambda data_dir: datasets[data_dir])
+    assert default.pretrained_fits("learned", paper)
+    assert not default.pretrained_fits("sgbm", paper)
+    assert not default.pretrained_fits("other", paper)
+    assert not default.pretrained_fits("learned", load_config("configs/smoke.py").model)
+
+
+def test_the_pretrained_section_reports_its_numbers():
+    quadratic = {"coefficients": {"backbone": {"a": -7e-4}, "refined": {"a": -5e-4}},
+                 "far_bins": {"beyond_m": 50.0, "bins": 47, "bins_lower_after": 46}}
+    pretrained = {"summary": summary([4.0, 1.8, 0.24, 0.10, 0.1], [3.0, 1.7, 0.22, 0.098, 0.09]),
+                  "quadratic": quadratic,
+                  "manifest": {"steps": 9000, "data": {"num_examples": 2400, "seed": 2}}}
+    text = "\n".join(results._pretrained_section(pretrained, "learned (DrStereo)"))
+    assert "learned (DrStereo), shipped pretrained refiner (9000 steps on 2400 scenes of seed 2)" \
+        in text
+    assert "| 3.000 | 4.000 |" in text
+    assert "lowered the depth error by 25.0 %" in text
+    assert "from -7.000e-04 to -5.000e-04" in text and "lower in 46 of 47 bins" in text
+    assert results._pretrained_section(None, "SGBM") == []

@@ -66,6 +66,24 @@ def test_fine_tuning_starts_from_the_weights_folder(weights, tmp_path):
     assert config.train.init_from == str(out)
 
 
+def test_a_packaged_fine_tuned_run_records_the_stage_it_started_from(weights, tmp_path):
+    run, out = weights
+    _train(tmp_path / "stage2", f"--config.train.init_from={out}", "--config.train.steps=2")
+    _train(tmp_path / "from_run", f"--config.train.init_from={run}", "--config.train.steps=2")
+    for workdir in ("stage2", "from_run"):
+        assert cli.main(["refiner", "package", "--workdir", str(tmp_path / workdir),
+                         "--out", str(tmp_path / f"{workdir}_weights")]) == 0
+    stage2 = json.loads((tmp_path / "stage2_weights" / "manifest.json").read_text())
+    assert stage2["steps"] == 2
+    assert stage2["init_from"]["from"] == str(out)
+    assert stage2["init_from"]["made_by"] == "made by the test"
+    assert stage2["init_from"]["steps"] == 6
+    from_run = json.loads((tmp_path / "from_run_weights" / "manifest.json").read_text())
+    assert from_run["init_from"]["from"] == str(run)
+    assert from_run["init_from"]["planned_steps"] == 6
+    assert "init_from" not in json.loads((out / "manifest.json").read_text())
+
+
 def test_weights_of_another_model_are_refused_naming_the_keys(weights, tmp_path):
     _, out = weights
     with pytest.raises(CheckpointError, match=r"model.features: saved \[8, 16\] vs \[8, 32\]"):

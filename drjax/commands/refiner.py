@@ -37,9 +37,26 @@ def run_package(args) -> pathlib.Path:
         "train_wall_seconds": args.wall_seconds,
         "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None,
     }
+    if config.train.get("init_from"):
+        extra["init_from"] = _init_from_record(str(config.train.init_from))
     path = pretrained.package(args.workdir, args.out, extra=extra)
     print(f"wrote {path} (params.msgpack, manifest.json)")
     return path
+
+
+def _init_from_record(init_from: str) -> dict:
+    """What a fine-tuned run started from: the manifest of a weights folder (so the stages
+    that made shipped weights stay on record), or a training workdir's config and scores."""
+    from drjax import checkpoints
+    from drjax.models import pretrained
+
+    folder = pretrained.resolve(init_from)
+    if folder is not None:
+        return {"from": init_from, **pretrained.read_manifest(folder)}
+    final = pathlib.Path(init_from) / "final_metrics.json"
+    saved = checkpoints.read_config(init_from)
+    return {"from": init_from, "config": saved.to_dict(), "planned_steps": int(saved.train.steps),
+            "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None}
 
 
 def run(args) -> int:

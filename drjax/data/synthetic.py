@@ -291,11 +291,12 @@ def _intersect_rectangle(face: _Rectangle, origin, dx, dy):
     a1x, a1y, a1z = face.axis1.tolist()
     a2x, a2y, a2z = face.axis2.tolist()
     denom = nx * dx + ny * dy + nz
+    # Rays parallel to the face give t = inf and inf - inf = NaN below; `hit` is False there.
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (nx * ox + ny * oy + nz * oz) / denom
-    rel_x, rel_y, rel_z = t * dx - ox, t * dy - oy, t - oz
-    s1 = rel_x * a1x + rel_y * a1y + rel_z * a1z
-    s2 = rel_x * a2x + rel_y * a2y + rel_z * a2z
+        rel_x, rel_y, rel_z = t * dx - ox, t * dy - oy, t - oz
+        s1 = rel_x * a1x + rel_y * a1y + rel_z * a1z
+        s2 = rel_x * a2x + rel_y * a2y + rel_z * a2z
     hit = (t > 0) & (np.abs(s1) <= face.half1) & (np.abs(s2) <= face.half2)
     return np.where(hit, t, np.float32(np.inf)), s1, s2
 

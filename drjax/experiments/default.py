@@ -141,6 +141,62 @@ def run_paper_faithful(setup: Setup) -> dict[str, Any] | None:
     return result.summary
 
 
+def pretrained_fits(data_dir, model_config) -> bool:
+    """Whether the shipped pretrained refiner (drjax/models/weights/) was trained on the
+    backbone of `data_dir` and has the network of `model_config`; it learnt that backbone's
+    errors, so it is scored on no other."""
+    import ml_collections
+
+    from drjax import checkpoints
+    from drjax.data import pipeline
+    from drjax.errors import CheckpointError
+    from drjax.models import pretrained
+
+    if not (pretrained.WEIGHTS_DIR / "manifest.json").is_file():
+        return False
+    info = pipeline.dataset_info(str(data_dir))
+    manifest = pretrained.read_manifest(pretrained.WEIGHTS_DIR)
+    made_on = manifest.get("backbone") or {}
+
+    def where(path):
+        return None if path is None else os.path.abspath(path)
+
+    try:
+        checkpoints.require_same_model(
+            ml_collections.ConfigDict({"task": "refiner", "model": manifest["model"]}),
+            ml_collections.ConfigDict({"task": "refiner", "model": model_config}),
+            where=str(pretrained.WEIGHTS_DIR))
+    except CheckpointError:  # another network
+        return False
+    return (info.get("backbone") == made_on.get("name") == "learned"
+            and where(info.get("backbone_checkpoint")) == where(made_on.get("checkpoint")))
+
+
+def run_pretrained(setup: Setup, *, min_count: int = 20) -> dict[str, Any] | None:
+    """The shipped pretrained refiner as it is (no fine-tuning) on the held-out split, scored
+    like the main model with its Fig. 2 quadratic (OUT/pretrained/); None when it does not fit
+    the data set's backbone or the config's network (see `pretrained_fits`)."""
+    from drjax.models import pretrained
+
+    data_dir = setup.data()
+    if not pretrained_fits(data_dir, setup.config_for().model):
+        return None
+    pool = analysis.PixelPool()
+    label = _common.backbone_label(data_dir)
+    with setup.timer.stage("evaluate pretrained"):
+        result = _common.evaluate_checkpoint(
+            pretrained.SHIPPED, data_dir, split="test", max_depth=setup.max_depth,
+            max_disparity=setup.max_disparity, on_image=pool, progress=setup.progress)
+        evaluate.write_evaluation(result, setup.out / "pretrained", label=label)
+        pixels = pool.arrays()
+        quadratic = analysis.quadratic_analysis(
+            pixels["gt"], pixels["backbone"], pixels["refined"], max_depth=setup.max_depth,
+            min_count=min_count)
+        analysis.write_quadratic(quadratic, setup.out / "pretrained" / "quadratic", label=label)
+    return {"summary": result.summary, "quadratic": quadratic,
+            "manifest": pretrained.read_manifest(pretrained.WEIGHTS_DIR)}
+
+
 def run_quadratic(setup: Setup, *, min_count: int = 20) -> dict[str, Any]:
     """Fig. 2: OUT/quadratic/{quadratic.json, quadratic.png}."""
     workdir, data_dir = setup.model(), setup.data()

@@ -101,6 +101,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
     ablation = default.run_ablation(setup)
     table1 = default.run_eval(setup)
     paper = default.run_paper_faithful(setup) if paper_faithful else None
+    pretrained = default.run_pretrained(setup)
     quadratic = default.run_quadratic(setup)
     default.run_shading(setup)
     cross = default.run_cross_calibration(setup, focal=other_focal, baseline=other_baseline)
@@ -112,6 +113,10 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
         real["zero_shot_paper"] = _common.evaluate_checkpoint(
             setup.out / "runs" / "paper_faithful", real["data_dir"], split="all",
             max_depth=setup.max_depth, progress=setup.progress).summary
+    if real is not None and pretrained is not None:
+        real["zero_shot_pretrained"] = _common.evaluate_checkpoint(
+            "shipped", real["data_dir"], split="all", max_depth=setup.max_depth,
+            progress=setup.progress).summary
     config = setup.config_for()
     clamp = config.model.max_input_depth
     if clamp is not None:  # how much of the gain the clamp alone gives, with no network
@@ -136,7 +141,8 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
                        if (setup.out / "onestep" / "onestep.md").is_file() else None),
     }
     text = render(context, table1=table1, ablation=ablation, quadratic=quadratic, cross=cross,
-                  real=real, table1_clamp=table1_clamp, paper=paper, cross_paper=cross_paper)
+                  real=real, table1_clamp=table1_clamp, paper=paper, cross_paper=cross_paper,
+                  pretrained=pretrained)
     figures_dir = setup.out / "results"
     figures_dir.mkdir(parents=True, exist_ok=True)
     for name, relative in FIGURES.items():
@@ -245,8 +251,33 @@ def _network_share(summary, clamp_summary) -> str:
     return f"On top of the clamp, the network changed the depth error by {_percent(change)}."
 
 
+def pretrained_name(manifest) -> str:
+    """The shipped pretrained refiner in a row label: its steps and scenes."""
+    data = manifest.get("data") or {}
+    return (f"shipped pretrained refiner ({manifest.get('steps')} steps on "
+            f"{data.get('num_examples', '?')} scenes of seed {data.get('seed', '?')})")
+
+
+def _pretrained_section(pretrained, label) -> list[str]:
+    """The shipped pretrained refiner, as it is, on Table 1's images, with its Fig. 2 fit."""
+    if pretrained is None:
+        return []
+    summary, quadratic = pretrained["summary"], pretrained["quadratic"]
+    a_bb, a_ref = (quadratic["coefficients"][k]["a"] for k in ("backbone", "refined"))
+    return [
+        "The pretrained refiner drjax ships (drjax/models/weights/, made by "
+        "`bash launch/pretrain_refiner.sh` on scenes of its own seed; what `drjax demo` "
+        "fine-tunes), applied as it is to the same held-out images. Its training took far more "
+        "compute than the budget above, so it is no equal-budget comparison:", "",
+        evaluate.markdown_table({f"{label}, {pretrained_name(pretrained['manifest'])}":
+                                 summary}),
+        f"Pretrained refiner: {_verdict(summary)} Its Fig. 2 quadratic coefficient went from "
+        f"{a_bb:.3e} to {a_ref:.3e}." + _far_line(quadratic), "",
+    ]
+
+
 def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
-           table1_clamp=None, paper=None, cross_paper=None) -> str:
+           table1_clamp=None, paper=None, cross_paper=None, pretrained=None) -> str:
     """The RESULTS.md text."""
     cfg, label, t = ctx["config"], ctx["label"], ctx["timings"]
     data = ctx["data"]
@@ -285,6 +316,7 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         + _clamp_rows(label, table1, table1_clamp, cfg.model.max_input_depth)[1], "",
         "Paper, for orientation (SceneFlow, learnt backbones, 30 epochs on a GPU): depth error "
         "-15 % to -39 % without worse EPE or D1.", "",
+        *_pretrained_section(pretrained, label),
     ]
     if paper is not None:
         lines += [
@@ -412,10 +444,14 @@ def _middlebury_section(real, clamp) -> list[str]:
         evaluate.markdown_table({
             **_clamp_rows(label, zero, real.get("clamp"), clamp)[0],
             **({f"{label}, paper-faithful model": real["zero_shot_paper"]}
-               if "zero_shot_paper" in real else {})}),
+               if "zero_shot_paper" in real else {}),
+            **({f"{label}, shipped pretrained refiner": real["zero_shot_pretrained"]}
+               if "zero_shot_pretrained" in real else {})}),
         _verdict(zero) + _clamp_rows(label, zero, real.get("clamp"), clamp)[1]
         + (" Paper-faithful model: " + _verdict(real["zero_shot_paper"])
-           if "zero_shot_paper" in real else ""), "",
+           if "zero_shot_paper" in real else "")
+        + (" Shipped pretrained refiner: " + _verdict(real["zero_shot_pretrained"])
+           if "zero_shot_pretrained" in real else ""), "",
         f"4-fold cross-validation over scenes, each fold fine-tuned from the synthetic model for "
         f"{report['fine_tuning']['steps']} steps on the other three scenes (Table 2 layout, mean "
         "± sample std over folds):", "",
