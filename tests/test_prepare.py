@@ -239,3 +239,38 @@ def test_beam_runner_writes_the_same_data_set(tiny, tmp_path):
     for ex in pipeline.iterate_examples(built, split="all"):
         for name in ("left", "right", "disparity_backbone", "backbone_valid", "depth_gt", "fold"):
             np.testing.assert_array_equal(ex[name], local[ex["id"]][name], err_msg=name)
+
+
+needs_no_tensorflow = pytest.mark.skipif(
+    __import__("importlib").util.find_spec("tensorflow") is not None,
+    reason="with TensorFlow installed TFDS spills large splits to disk itself")
+
+
+@needs_no_tensorflow
+def test_a_split_larger_than_tfds_memory_buffer_is_written_without_tensorflow(
+        tiny, tmp_path, monkeypatch):
+    from tensorflow_datasets.core import shuffle
+
+    # TFDS's own 1 GB limit, scaled to the tiny pairs: past it TFDS would need TensorFlow.
+    monkeypatch.setattr(shuffle, "MAX_MEM_BUFFER_SIZE", 10_000)
+    path = prepare_dataset("synthetic", data_dir=tmp_path / "big", seed=3, num_folds=3,
+                           test_fraction=0.34, workers=1, **TINY)
+    assert shuffle.MAX_MEM_BUFFER_SIZE == 10_000  # restored after the build
+    written = list(pipeline.iterate_examples(str(path), split="all"))
+    expected = list(pipeline.iterate_examples(str(tiny), split="all"))
+    assert [e["id"] for e in written] == [e["id"] for e in expected]
+    np.testing.assert_array_equal(written[0]["disparity_backbone"],
+                                  expected[0]["disparity_backbone"])
+
+
+@needs_no_tensorflow
+def test_a_split_beyond_half_the_memory_names_the_beam_runner(tmp_path, monkeypatch):
+    from drjax.data import prepare
+
+    monkeypatch.setattr(prepare, "_memory_bytes", lambda: 0)
+    from tensorflow_datasets.core import shuffle
+
+    monkeypatch.setattr(shuffle, "MAX_MEM_BUFFER_SIZE", 10_000)
+    with pytest.raises(InputError, match=r"more than 0\.0 GB.*--runner beam"):
+        prepare_dataset("synthetic", data_dir=tmp_path / "big", seed=3, workers=1, **TINY)
+    assert not (tmp_path / "big").exists()

@@ -9,6 +9,7 @@ depend on the order files are listed or on the number of worker processes.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import multiprocessing
@@ -295,6 +296,46 @@ def _jax_backend_running() -> bool:
         return True
 
 
+def _memory_bytes() -> int | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not a POSIX system
+        return None
+
+
+@contextlib.contextmanager
+def _split_buffer_in_memory():
+    """Lets TFDS's local writer hold a split of up to half the machine's memory in memory.
+
+    Past its in-memory buffer (1 GB, about 1700 pairs of 192x384 with a backbone's disparity)
+    TFDS spills a split to temporary files through TensorFlow, which drjax does not install;
+    without TensorFlow the limit is raised, and a split that outgrows even that is an error that
+    names the scalable path (`--runner beam`). With TensorFlow installed nothing changes."""
+    import importlib.util
+
+    from tensorflow_datasets.core import shuffle
+
+    default = shuffle.MAX_MEM_BUFFER_SIZE
+    if importlib.util.find_spec("tensorflow") is not None:
+        yield default
+        return
+    limit = max(default, (_memory_bytes() or 0) // 2)
+    shuffle.MAX_MEM_BUFFER_SIZE = limit
+    try:
+        yield limit
+    except ModuleNotFoundError as err:
+        if err.name != "tensorflow":
+            raise
+        raise InputError(
+            f"drjax prepare: a split holds more than {limit / 2**30:.1f} GB, more than TFDS's "
+            "local writer keeps in memory here (half of this machine's memory), and spilling "
+            "it to disk needs TensorFlow; prepare it with --runner beam (pip install "
+            "'drjax[beam]'), or fewer or smaller pairs per data set, or pip install "
+            "tensorflow") from err
+    finally:
+        shuffle.MAX_MEM_BUFFER_SIZE = default
+
+
 def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.Path:
     import tensorflow_datasets as tfds
     from tqdm import tqdm
@@ -329,10 +370,11 @@ def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.
             data_dir=str(temp),
             file_format="array_record",
         )
-        builder.download_and_prepare(
-            download_dir=str(temp / "downloads"),
-            download_config=tfds.download.DownloadConfig(try_download_gcs=False),
-        )
+        with _split_buffer_in_memory():
+            builder.download_and_prepare(
+                download_dir=str(temp / "downloads"),
+                download_config=tfds.download.DownloadConfig(try_download_gcs=False),
+            )
     finally:
         progress.close()
         if pool is not None:
