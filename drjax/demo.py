@@ -201,7 +201,7 @@ def _refiner_start(config, *, say, backbone_checkpoint=None) -> str:
             f"{made_on or 'shipped with drjax'}, not {backbone_checkpoint}; fine-tuning adapts it")
     data = manifest.get("data") or {}
     where = "the shipped pretrained refiner" if init_from == pretrained.SHIPPED else str(folder)
-    return (f"fine-tuned from {where} ({manifest.get('steps')} steps on "
+    return (f"fine-tuned from {where} ({pretrained.training_steps(manifest)} steps on "
             f"{data.get('num_examples', '?')} synthetic scenes of seed {data.get('seed', '?')})")
 
 

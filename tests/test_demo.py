@@ -148,7 +148,7 @@ def test_the_demo_fine_tunes_the_shipped_refiner_and_says_so(tmp_path):
     config = _common.load_config(demo.default_config("learned"))
     notes = []
     said = demo._refiner_start(config, say=notes.append)
-    steps = pretrained.read_manifest(pretrained.WEIGHTS_DIR)["steps"]
+    steps = pretrained.training_steps(pretrained.read_manifest(pretrained.WEIGHTS_DIR))
     assert said.startswith(f"fine-tuned from the shipped pretrained refiner ({steps} steps on ")
     assert notes == []
     demo._refiner_start(config, say=notes.append, backbone_checkpoint=str(tmp_path))

@@ -78,10 +78,13 @@ def test_a_packaged_fine_tuned_run_records_the_stage_it_started_from(weights, tm
     assert stage2["init_from"]["from"] == str(out)
     assert stage2["init_from"]["made_by"] == "made by the test"
     assert stage2["init_from"]["steps"] == 6
+    assert stage2["total_steps"] == 8 == pretrained.training_steps(stage2)
     from_run = json.loads((tmp_path / "from_run_weights" / "manifest.json").read_text())
     assert from_run["init_from"]["from"] == str(run)
-    assert from_run["init_from"]["planned_steps"] == 6
-    assert "init_from" not in json.loads((out / "manifest.json").read_text())
+    assert from_run["init_from"]["planned_steps"] == 6 == from_run["init_from"]["steps"]
+    assert from_run["total_steps"] == 8
+    first = json.loads((out / "manifest.json").read_text())
+    assert "init_from" not in first and pretrained.training_steps(first) == 6
 
 
 def test_weights_of_another_model_are_refused_naming_the_keys(weights, tmp_path):

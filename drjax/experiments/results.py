@@ -253,8 +253,10 @@ def _network_share(summary, clamp_summary) -> str:
 
 def pretrained_name(manifest) -> str:
     """The shipped pretrained refiner in a row label: its steps and scenes."""
+    from drjax.models import pretrained
+
     data = manifest.get("data") or {}
-    return (f"shipped pretrained refiner ({manifest.get('steps')} steps on "
+    return (f"shipped pretrained refiner ({pretrained.training_steps(manifest)} steps on "
             f"{data.get('num_examples', '?')} scenes of seed {data.get('seed', '?')})")
 
 

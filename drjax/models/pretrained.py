@@ -88,7 +88,8 @@ def load_for_inference(folder):
 
 def package(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
     """Writes the latest checkpoint of a refiner training `workdir` as a weights folder, with
-    its config, the backbone it was trained on (backbone.json) and `extra` in the manifest."""
+    its config, the backbone it was trained on (backbone.json) and `extra` in the manifest
+    (with extra["init_from"], the stage it was fine-tuned from, also total_steps)."""
     from drjax import checkpoints, tasks
 
     saved = checkpoints.read_config(workdir)
@@ -101,7 +102,16 @@ def package(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
         step = checkpointer.latest_step()
     finally:
         checkpointer.close()
-    return weights_folder.write(out_dir, params, {
+    manifest = {
         "architecture": ARCHITECTURE, "model": saved.model.to_dict(), "config": saved.to_dict(),
         "backbone": checkpoints.read_backbone_record(workdir), "steps": step,
-        "planned_steps": int(saved.train.steps), **(extra or {})})
+        "planned_steps": int(saved.train.steps), **(extra or {})}
+    parent = manifest.get("init_from")
+    if isinstance(parent, dict) and parent.get("total_steps") is not None:
+        manifest["total_steps"] = step + int(parent["total_steps"])  # every stage's steps
+    return weights_folder.write(out_dir, params, manifest)
+
+
+def training_steps(manifest) -> int:
+    """All the steps that made the weights: every stage's (total_steps) or their own."""
+    return int(manifest.get("total_steps") or manifest.get("steps") or 0)
