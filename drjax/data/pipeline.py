@@ -55,18 +55,24 @@ def dataset_info(data_dir) -> dict:
     return {**metadata, "splits": splits, "path": str(path), "version": info.get("version")}
 
 
-def _data_source(path: pathlib.Path, split: str):
+def _data_source(path: pathlib.Path, split: str, *, decode=None):
+    """TFDS's random-access source of `split`; `decode`: the only features to decode (the
+    others stay encoded bytes, so reading ids and folds does not decode every image)."""
     import tensorflow_datasets as tfds
 
-    return tfds.builder_from_directory(str(path)).as_data_source(split)
+    builder = tfds.builder_from_directory(str(path))
+    decoders = None if decode is None else {
+        name: tfds.decode.SkipDecoding() for name in builder.info.features if name not in decode}
+    return builder.as_data_source(split, decoders=decoders)
 
 
 def _index(path: pathlib.Path, split: str) -> list[tuple[str, int]]:
     """(id, fold) of every record of `split` in storage order (from the index file if any)."""
     if (path / INDEX_FILE).is_file():
         return [tuple(x) for x in _read_json(path / INDEX_FILE)[split]]
-    source = _data_source(path, split)
-    return [(_text(source[i]["id"]), int(source[i]["fold"])) for i in range(len(source))]
+    source = _data_source(path, split, decode=("id", "fold"))
+    return [(_text(record["id"]), int(record["fold"])) for record in
+            (source[i] for i in range(len(source)))]
 
 
 def write_index(data_dir) -> set[tuple[int, int]]:
@@ -77,7 +83,7 @@ def write_index(data_dir) -> set[tuple[int, int]]:
     path = pathlib.Path(data_dir)
     index, shapes = {}, set()
     for split in _present_splits(path):
-        source = _data_source(path, split)
+        source = _data_source(path, split, decode=("id", "fold", "disparity_gt"))
         index[split] = []
         for i in range(len(source)):
             record = source[i]
