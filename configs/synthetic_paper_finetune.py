@@ -8,11 +8,13 @@ shipped refiner was trained for thousands of steps on the shipped backbone's dis
 synthetic scenes of their own seed (2), disjoint from the demo's scenes (seed 0) and from the
 backbone's training scenes (seed 1); the demo fine-tunes it on its own training split.
 
-The fine-tuning rate was chosen on a validation world of its own (seed 3: 200 pairs through the
-shipped backbone, 439 fine-tuning steps as the demo ran on 2 cores, 40 held-out pairs), not on
-the demo's: depth error 3.841 m (backbone) -> 2.841 m with the pretrained refiner as shipped;
-fine-tuned at a peak rate of 3e-4: 2.869 m (worse), 1e-4: 2.840 m, 3e-5: 2.842 m. At 1e-4 the
-demo's fine-tuning keeps what the pretraining learnt; at 3e-4 it undoes some of it.
+The fine-tuning rate was chosen on validation worlds of their own, not on the demo's scenes:
+seeds 3 and 4, 200 pairs each through the shipped backbone, 439 fine-tuning steps as the demo
+ran on 2 cores, 40 held-out pairs each. With the shipped (two-stage) refiner, depth error
+3.841 / 3.671 m (backbone) -> 2.742 / 2.653 m as shipped; fine-tuned at a peak rate of 1e-4:
+2.762 / 2.616 m; at 3e-5: 2.747 / 2.605 m, the lower on both worlds. (With the first stage
+alone, on seed 3: 3e-4 2.869 m, worse than not fine-tuning, 2.841 m; 1e-4 2.840 m; 3e-5
+2.842 m.)
 `drjax demo --from-scratch` trains configs/synthetic_paper.py from random weights.
 """
 
@@ -22,5 +24,5 @@ import synthetic_paper
 def get_config():
     config = synthetic_paper.get_config()
     config.train.init_from = "shipped"
-    config.train.learning_rate = 1e-4
+    config.train.learning_rate = 3e-5
     return config
