@@ -273,7 +273,7 @@ def _pretrained_section(pretrained, label) -> list[str]:
         "compute than the budget above, so it is no equal-budget comparison:", "",
         evaluate.markdown_table({f"{label}, {pretrained_name(pretrained['manifest'])}":
                                  summary}),
-        f"Pretrained refiner: {_verdict(summary)} Its Fig. 2 quadratic coefficient went from "
+        f"{_verdict(summary)} Its Fig. 2 quadratic coefficient went from "
         f"{a_bb:.3e} to {a_ref:.3e}." + _far_line(quadratic), "",
     ]
 
