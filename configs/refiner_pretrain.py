@@ -1,8 +1,10 @@
-"""The pretrained refiner drjax ships (drjax/models/weights/): configs/synthetic_paper.py (the
-paper's network) trained for 5000 steps on the learned backbone's disparities over 1200
-synthetic 192x384 scenes of seed 2 (960 train, 240 held out), which neither the demo (seed 0)
-nor the backbone's training (seed 1) sees. `bash launch/pretrain_refiner.sh` prepares that data
-set and runs this; `drjax demo` fine-tunes the result (configs/synthetic_paper_finetune.py).
+"""First stage of the pretrained refiner drjax ships (drjax/models/weights/):
+configs/synthetic_paper.py (the paper's network) trained from random weights for 5000 steps on
+the learned backbone's disparities over 1200 synthetic 192x384 scenes of seed 2 (960 train, 240
+held out), which neither the demo (seed 0) nor the backbone's training (seed 1) sees. The second
+stage (configs/refiner_pretrain_finetune.py) continues it on 2400 scenes of the same seed.
+`bash launch/pretrain_refiner.sh` prepares both data sets and runs both stages; `drjax demo`
+fine-tunes the result (configs/synthetic_paper_finetune.py).
 """
 
 import synthetic_paper
