@@ -266,3 +266,16 @@ def test_the_pretrained_section_reports_its_numbers():
     assert "lowered the depth error by 25.0 %" in text
     assert "from -7.000e-04 to -5.000e-04" in text and "lower in 46 of 47 bins" in text
     assert results._pretrained_section(None, "SGBM") == []
+
+
+def test_the_results_include_table_3_only_where_they_can_fine_tune_the_learned_backbone(
+        tmp_path):
+    from drjax.experiments import default
+
+    def setup(**options):
+        return default.Setup(out=tmp_path, config="synthetic_paper", **options)
+
+    assert results.runs_one_step(setup(backbone="learned"))
+    assert not results.runs_one_step(setup(backbone="sgbm"))
+    assert not results.runs_one_step(setup(backbone="learned", data_dir=str(tmp_path)))
+    assert not results.runs_one_step(setup(backbone="learned", checkpoint=str(tmp_path)))

@@ -75,6 +75,9 @@ def configure(parser):
                                help="also copy RESULTS.md and its figures into DOCS_DIR")
             child.add_argument("--no-paper-faithful", action="store_true",
                                help="skip the extra run with the extensions switched off")
+            child.add_argument("--no-one-step", action="store_true",
+                               help="skip Table 3 (two-step vs one-step), which the learned "
+                               "backbone's results include by default")
     parser.epilog = "Config overrides apply to every training run: --config.train.batch_size=4"
 
 
@@ -126,6 +129,7 @@ def run(args) -> int:
                                    kfold_steps=args.kfold_steps, other_focal=args.other_focal,
                                    other_baseline=args.other_baseline, publish=args.publish,
                                    command="drjax " + results.shown_command(sys.argv[1:]),
-                                   paper_faithful=not args.no_paper_faithful)
+                                   paper_faithful=not args.no_paper_faithful,
+                                   one_step=not args.no_one_step)
         print(path)
     return 0

@@ -119,7 +119,9 @@ def run_one_step(setup, *, probe_steps: int = 10, learning_rate: float = 1e-4,
         raise InputError("the one-step experiment prepares and trains everything itself on the "
                          "synthetic world; drop --data-dir / --checkpoint",
                          setup.data_dir or setup.checkpoint)
+    timer = setup.timer
     setup = dataclasses.replace(setup, backbone="learned", config=setup.config or REFINER_CONFIG)
+    setup.timer = timer  # one timings.json: a caller's timer (drjax experiment results) sees these
     runs = setup.out / "runs"
     data_dir = setup.data()
     # Its own workdir: OUT/runs/multiplicative may hold a refiner of another experiment's

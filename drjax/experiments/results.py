@@ -92,16 +92,27 @@ def run_middlebury(setup: default.Setup, root: str, *, kfold_steps: int) -> dict
             "data_dir": data_dir}
 
 
+def runs_one_step(setup: default.Setup) -> bool:
+    """Whether the results include Table 3 (two-step vs one-step): it fine-tunes the learned
+    backbone itself, so only on the synthetic world it prepares with that backbone."""
+    return setup.backbone_name() == "learned" and not setup.data_dir and not setup.checkpoint
+
+
 def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_steps: int = 100,
                 other_focal: float = 1000.0, other_baseline: float = 0.25,
                 publish: str | None = None, command: str = "drjax experiment results",
-                paper_faithful: bool = True) -> pathlib.Path:
-    """Runs everything and writes OUT/RESULTS.md (+ OUT/results/*.png); returns its path."""
+                paper_faithful: bool = True, one_step: bool = True) -> pathlib.Path:
+    """Runs everything and writes OUT/RESULTS.md (+ OUT/results/*.png); returns its path.
+    `one_step`: also Table 3 (drjax.experiments.onestep) where `runs_one_step` allows it."""
     started = _first_start(setup.out)
     ablation = default.run_ablation(setup)
     table1 = default.run_eval(setup)
     paper = default.run_paper_faithful(setup) if paper_faithful else None
     pretrained = default.run_pretrained(setup)
+    if one_step and runs_one_step(setup):
+        from drjax.experiments import onestep
+
+        onestep.run_one_step(setup)
     quadratic = default.run_quadratic(setup)
     default.run_shading(setup)
     cross = default.run_cross_calibration(setup, focal=other_focal, baseline=other_baseline)
@@ -359,8 +370,8 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
     onestep = ctx.get("onestep_md")
     if onestep:
         lines += ["## Two-step vs one-step (Table 3 layout)", "",
-                  "From `drjax experiment one-step` into the same folder: the learned backbone "
-                  "fine-tuned with a depth loss for the compute the refiner's training took, "
+                  "The learned backbone fine-tuned with a depth loss for the compute the "
+                  "refiner's training took (`drjax experiment one-step` runs it alone), "
                   "against the backbone + DR, and both together (same held-out split).", "",
                   onestep.strip(), ""]
     lines += _middlebury_section(real, cfg.model.max_input_depth)
