@@ -62,7 +62,9 @@ def test_losses_and_their_gradients_stay_finite_at_extremes(data, shape):
 @settings(max_examples=20)
 @given(
     width=st.sampled_from([1, 2, 7]),
-    disparity=st.one_of(st.floats(-50.0, 50.0), st.just(0.0), st.floats(1e3, 1e6)),
+    # XLA on CPU flushes subnormal floats to zero, so a disparity of 1e-45 px samples x itself.
+    disparity=st.one_of(st.floats(-50.0, 50.0, allow_subnormal=False), st.just(0.0),
+                        st.floats(1e3, 1e6)),
 )
 def test_warp_is_finite_and_valid_marks_in_range_samples(width, disparity):
     right = jnp.linspace(0.0, 1.0, 3 * width * 2).reshape(3, width, 2)
