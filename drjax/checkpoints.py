@@ -83,6 +83,12 @@ def read_backbone_record(workdir) -> dict | None:
         raise CheckpointError(f"{path}: backbone record is not valid JSON ({err})") from err
 
 
+def same_backbone_weights(a, b) -> bool:
+    """Whether two learned-backbone checkpoints (paths; None = the shipped weights) are the same
+    weights."""
+    return (a is None) == (b is None) and (a is None or os.path.abspath(a) == os.path.abspath(b))
+
+
 def _normalised(section) -> dict:
     return json.loads(json.dumps(section.to_dict() if hasattr(section, "to_dict") else section))
 
@@ -178,6 +184,15 @@ def restore_params(workdir, *, sharding=None, config=None):
     finally:
         checkpointer.close()
     return state.params, saved
+
+
+def latest_step(workdir) -> int | None:
+    """The step of the latest complete checkpoint in `workdir` (None: none yet)."""
+    checkpointer = Checkpointer(workdir, async_save=False)
+    try:
+        return checkpointer.latest_step()
+    finally:
+        checkpointer.close()
 
 
 def load_for_inference(workdir):

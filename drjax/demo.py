@@ -24,7 +24,6 @@ set and a finished run.
 from __future__ import annotations
 
 import dataclasses
-import os
 import pathlib
 import sys
 import time
@@ -185,6 +184,7 @@ def default_config(backbone: str, *, from_scratch: bool = False) -> str:
 def _refiner_start(config, *, say, backbone_checkpoint=None) -> str:
     """What the demo's refiner starts from, in words; notes a pretrained refiner made on another
     backbone than the demo's (fine-tuning goes on: its training split adapts it)."""
+    from drjax import checkpoints
     from drjax.models import pretrained
 
     init_from = str(config.train.get("init_from") or "")
@@ -195,8 +195,8 @@ def _refiner_start(config, *, say, backbone_checkpoint=None) -> str:
         return f"fine-tuned from the training run {init_from}"
     manifest = pretrained.read_manifest(folder)
     made_on = (manifest.get("backbone") or {}).get("checkpoint")
-    if backbone_checkpoint is not None and (
-            made_on is None or os.path.abspath(made_on) != os.path.abspath(backbone_checkpoint)):
+    if backbone_checkpoint is not None and not checkpoints.same_backbone_weights(
+            made_on, backbone_checkpoint):
         say(f"note: the pretrained refiner in {folder} was trained on the backbone "
             f"{made_on or 'shipped with drjax'}, not {backbone_checkpoint}; fine-tuning adapts it")
     data = manifest.get("data") or {}

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import sys
 
 FORMAT_HELP = "comma-separated output formats (default: all): npy,png16,pfm,ply,preview"
@@ -84,13 +83,9 @@ def choose_backbone(args, warn=None):
             checkpoint = record.get("checkpoint")
         if args.backbone_checkpoint is not None and chosen != "learned":
             raise ValueError("--backbone-checkpoint only applies to --backbone learned")
-    def same_weights(a, b):
-        return (a is None and b is None) or (a is not None and b is not None
-                                             and os.path.abspath(a) == os.path.abspath(b))
-
-    if recorded and (chosen != recorded or (chosen == "learned"
-                                            and not same_weights(checkpoint,
-                                                                 record.get("checkpoint")))):
+    if recorded and (chosen != recorded or (
+            chosen == "learned"
+            and not checkpoints.same_backbone_weights(checkpoint, record.get("checkpoint")))):
         def describe(name, weights):
             return f"{name!r}" + (f" ({weights or 'shipped weights'})" if name == "learned" else "")
 

@@ -57,11 +57,7 @@ def _init_from_record(init_from: str) -> dict:
                 "total_steps": manifest.get("total_steps") or manifest.get("steps")}
     final = pathlib.Path(init_from) / "final_metrics.json"
     saved = checkpoints.read_config(init_from)
-    checkpointer = checkpoints.Checkpointer(init_from, async_save=False)
-    try:
-        steps = checkpointer.latest_step()
-    finally:
-        checkpointer.close()
+    steps = checkpoints.latest_step(init_from)
     return {"from": init_from, "config": saved.to_dict(), "steps": steps, "total_steps": steps,
             "planned_steps": int(saved.train.steps),
             "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None}

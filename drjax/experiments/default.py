@@ -157,10 +157,6 @@ def pretrained_fits(data_dir, model_config) -> bool:
     info = pipeline.dataset_info(str(data_dir))
     manifest = pretrained.read_manifest(pretrained.WEIGHTS_DIR)
     made_on = manifest.get("backbone") or {}
-
-    def where(path):
-        return None if path is None else os.path.abspath(path)
-
     try:
         checkpoints.require_same_model(
             ml_collections.ConfigDict({"task": "refiner", "model": manifest["model"]}),
@@ -169,7 +165,8 @@ def pretrained_fits(data_dir, model_config) -> bool:
     except CheckpointError:  # another network
         return False
     return (info.get("backbone") == made_on.get("name") == "learned"
-            and where(info.get("backbone_checkpoint")) == where(made_on.get("checkpoint")))
+            and checkpoints.same_backbone_weights(info.get("backbone_checkpoint"),
+                                                  made_on.get("checkpoint")))
 
 
 def run_pretrained(setup: Setup, *, min_count: int = 20) -> dict[str, Any] | None:

@@ -19,6 +19,7 @@ from typing import Any
 
 from drjax import evaluate
 from drjax.experiments import _common, default, kfold
+from drjax.models import pretrained as pretrained_weights
 
 FIGURES = {"quadratic": "quadratic/quadratic.png", "shading": "shading/shading.png",
            "ablation": "ablation/ablation.png"}
@@ -126,7 +127,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
             max_depth=setup.max_depth, progress=setup.progress).summary
     if real is not None and pretrained is not None:
         real["zero_shot_pretrained"] = _common.evaluate_checkpoint(
-            "shipped", real["data_dir"], split="all", max_depth=setup.max_depth,
+            pretrained_weights.SHIPPED, real["data_dir"], split="all", max_depth=setup.max_depth,
             progress=setup.progress).summary
     config = setup.config_for()
     clamp = config.model.max_input_depth
@@ -264,10 +265,8 @@ def _network_share(summary, clamp_summary) -> str:
 
 def pretrained_name(manifest) -> str:
     """The shipped pretrained refiner in a row label: its steps and scenes."""
-    from drjax.models import pretrained
-
     data = manifest.get("data") or {}
-    return (f"shipped pretrained refiner ({pretrained.training_steps(manifest)} steps on "
+    return (f"shipped pretrained refiner ({pretrained_weights.training_steps(manifest)} steps on "
             f"{data.get('num_examples', '?')} scenes of seed {data.get('seed', '?')})")
 
 

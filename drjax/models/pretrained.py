@@ -97,11 +97,7 @@ def package(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
         raise CheckpointError(f"{workdir}: holds a checkpoint of task "
                               f"{tasks.task_name(saved)!r}, not a refiner")
     params, _ = checkpoints.restore_params(workdir)
-    checkpointer = checkpoints.Checkpointer(workdir, async_save=False)
-    try:
-        step = checkpointer.latest_step()
-    finally:
-        checkpointer.close()
+    step = checkpoints.latest_step(workdir)
     manifest = {
         "architecture": ARCHITECTURE, "model": saved.model.to_dict(), "config": saved.to_dict(),
         "backbone": checkpoints.read_backbone_record(workdir), "steps": step,
