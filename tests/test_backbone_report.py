@@ -81,7 +81,12 @@ def test_evaluate_publishes_the_targets_table(tmp_path):
     assert scores["synthetic"]["num_images"] >= 1
     shares = [r["pixel_share"] for r in scores["synthetic"]["by_disparity"]["learned"]]
     assert len(shares) == 5 and sum(shares) == pytest.approx(1.0)
-    assert "| disparity (px) | share of pixels |" in (tmp_path / "eval" / "backbone_eval.md").read_text()
+    regions = scores["synthetic"]["by_region"]["sgbm"]
+    assert [r["region"] for r in regions] == ["interior", "edge", "occluded", "out_of_view"]
+    assert sum(r["pixel_share"] for r in regions) == pytest.approx(1.0)
+    written = (tmp_path / "eval" / "backbone_eval.md").read_text()
+    assert "| disparity (px) | share of pixels |" in written
+    assert "| out of view |" in written
     text = page.read_text()
     assert text.startswith("# results") and "stale table" not in text
     assert text.count(report.SECTION_START) == 1

@@ -1,0 +1,64 @@
+"""drjax.pixel_regions: out-of-view, occluded, edge and interior pixels from the left disparity."""
+
+import numpy as np
+import pytest
+
+from drjax import pixel_regions
+from drjax.backbones import report
+from drjax.pixel_regions import EDGE, INTERIOR, OCCLUDED, OUT_OF_VIEW, region_labels
+
+
+def step_scene(height=5, width=64):
+    """Background at 4 px, a foreground slab at 20 px over columns 30-49 of every row."""
+    disparity = np.full((height, width), 4.0)
+    disparity[:, 30:50] = 20.0
+    return disparity
+
+
+def test_a_foreground_slab_occludes_exactly_its_disparity_jump():
+    labels = region_labels(step_scene())
+    row = labels[2]
+    # Background x maps to x - 4, the slab to 10..29: background 14..29 is hidden (20 - 4 px).
+    assert np.flatnonzero(row == OCCLUDED).tolist() == list(range(14, 30))
+    assert np.flatnonzero(row == OUT_OF_VIEW).tolist() == [0, 1, 2, 3]
+    # Edges: within 3 px of the jumps at 29|30 and 49|50, occluded pixels keeping their label.
+    assert np.flatnonzero(row == EDGE).tolist() == [30, 31, 32, 33] + list(range(46, 54))
+    assert (labels == INTERIOR).sum() == 5 * (64 - 4 - 16 - 12)
+
+
+def test_invalid_pixels_neither_occlude_nor_make_edges():
+    disparity = step_scene()
+    valid = np.ones(disparity.shape, bool)
+    valid[:, 30:50] = False
+    labels = region_labels(disparity, valid)
+    assert not np.any(labels == OCCLUDED) and not np.any(labels == EDGE)
+    assert np.flatnonzero(labels[0] == OUT_OF_VIEW).tolist() == [0, 1, 2, 3]
+
+
+def test_a_slanted_surface_is_not_occluded_by_its_own_forward_warp():
+    # Disparity growing 0.5 px per column stretches the right view; no pixel hides another.
+    disparity = np.tile(10.0 + 0.5 * np.arange(48.0), (3, 1))
+    labels = region_labels(disparity)
+    assert not np.any(labels == OCCLUDED) and not np.any(labels == EDGE)
+    assert (labels[0] == OUT_OF_VIEW).sum() == 20  # x < 10 + 0.5 x  <=>  x < 20
+
+
+def test_region_labels_names_a_wrong_shape():
+    with pytest.raises(ValueError, match=r"\(H, W\) disparity, got shape \(2, 3, 4\)"):
+        region_labels(np.ones((2, 3, 4)))
+
+
+def test_region_sums_pool_into_shares_of_pixels_and_of_bad_pixels():
+    gt = step_scene()
+    example = {"disparity_gt": gt, "depth_gt": 100.0 / gt, "doffs": 0.0}
+    labels = region_labels(gt)
+    predicted = np.where(labels == OUT_OF_VIEW, gt + 10.0, gt + 0.5)
+    sums = report.region_sums(predicted, example, np.ones(gt.shape, bool), labels)
+    pooled = report._pooled_regions([sums, sums])
+    by_name = {row["region"]: row for row in pooled}
+    assert [row["region"] for row in pooled] == list(pixel_regions.REGIONS)
+    assert sum(row["pixel_share"] for row in pooled) == pytest.approx(1.0)
+    assert by_name["out_of_view"]["pixel_share"] == pytest.approx(4 / 64)
+    assert by_name["out_of_view"]["epe"] == pytest.approx(10.0)
+    assert by_name["out_of_view"]["bad_3px_share"] == 1.0 and by_name["interior"]["d1_3px"] == 0
+    assert by_name["occluded"]["epe"] == pytest.approx(0.5)
