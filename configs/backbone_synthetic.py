@@ -32,6 +32,7 @@ def get_config():
     config.model.hourglass_widths = (48, 64, 96, 128)
     config.model.refine = True
     config.model.refine_width = 16
+    config.model.in_view_channels = False  # one channel per disparity bin: its match in view
 
     config.train.steps = 9000
     config.train.batch_size = 4

@@ -122,7 +122,7 @@ def test_backbone_section_falls_back_to_a_random_init_without_shipped_weights(
     assert weights == backbone_side.RANDOM_INIT == "random init"
     assert backbone.model == build_model({})  # DrStereo's default config
     shapes = jax.tree.map(lambda leaf: leaf.shape, backbone.params)
-    assert shapes == jax.tree.map(lambda leaf: leaf.shape, learned._template(backbone.model))
+    assert shapes == jax.tree.map(lambda leaf: leaf.shape, learned.parameter_template(backbone.model))
     assert backbone.max_disparity == 192.0
 
 

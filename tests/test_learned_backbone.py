@@ -17,7 +17,7 @@ from drjax.backbones.fill import MIN_DISPARITY
 from drjax.backbones.objectives import (
     coarse_target, photometric_augment, smooth_l1, stereo_loss, two_hot_cross_entropy)
 from drjax.backbones.stereo_net import (
-    DOWNSAMPLE, MIN_SIZE, DrStereo, convex_upsample, correlation_volume, soft_argmin)
+    DOWNSAMPLE, MIN_SIZE, DrStereo, convex_upsample, correlation_volume, in_view_bins, soft_argmin)
 from drjax.configuration import load_config
 from drjax.data.prepare import prepare_dataset
 from drjax.errors import CheckpointError, ConfigError, DrjaxError, InputError
@@ -103,6 +103,23 @@ def test_drstereo_without_refinement_has_fewer_parameters(tiny_params):
         lambda: tiny_model(refine=False).init(jax.random.key(0), zeros, zeros)["params"])
     count = lambda tree: sum(np.size(v) for v in jax.tree.leaves(tree))  # noqa: E731
     assert 0 < count(plain) < count(params)
+
+
+def test_in_view_channels_mark_the_bins_whose_match_is_inside_the_image(tiny_params):
+    marks = np.asarray(in_view_bins(jnp.zeros((2, 1, 5, 3))))
+    assert marks.shape == (2, 1, 5, 3)
+    np.testing.assert_array_equal(marks[1, 0], [[1, 0, 0], [1, 1, 0], [1, 1, 1], [1, 1, 1],
+                                                 [1, 1, 1]])
+    _, params = tiny_params
+    zeros = jnp.zeros((1, 32, 64, 3))
+    model = tiny_model(in_view_channels=True)
+    grown = jax.eval_shape(lambda: model.init(jax.random.key(0), zeros, zeros))
+    count = lambda tree: sum(int(np.prod(v.shape)) for v in jax.tree.leaves(tree))  # noqa: E731
+    # One more input channel per disparity bin into the aggregation's first block, nothing else.
+    bins = model.max_disparity // DOWNSAMPLE
+    assert count(grown["params"]) - count(params) == bins * model.hourglass_widths[0] * (9 + 1)
+    output = jax.eval_shape(model.apply, grown, zeros, zeros)
+    assert output["disparity"].shape == (1, 32, 64)
 
 
 @pytest.mark.parametrize("shift", [0, 3, 5])
@@ -550,3 +567,22 @@ def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_
     packed = json.loads((tmp_path / "packed" / "manifest.json").read_text())
     assert packed["init_from"] is None and "total_steps" not in packed
     assert packed["steps"] == STEPS and packed["train_wall_seconds"] == 12.0
+
+
+def test_weights_without_in_view_channels_grow_into_a_model_with_them(tmp_path):
+    from _tiny_backbone import TINY_MODEL, write_tiny_weights
+
+    folder = write_tiny_weights(tmp_path / "plain")
+    plain_model, plain_params, _ = learned.load(str(folder))
+    wanted = {**TINY_MODEL, "in_view_channels": True}
+    grown = backbone_task.pretrained_params(str(folder), wanted)
+    model = backbone_task.build_model(wanted)
+    rng = np.random.default_rng(0)
+    left, right = (jnp.asarray(rng.uniform(size=(1, 32, 32, 3)), jnp.float32) for _ in range(2))
+    np.testing.assert_allclose(model.apply({"params": grown}, left, right)["disparity"],
+                               plain_model.apply({"params": plain_params}, left, right)["disparity"],
+                               atol=1e-4)
+    # The other way round drops inputs: refused, naming the key.
+    folder = write_tiny_weights(tmp_path / "grown", model=wanted)
+    with pytest.raises(CheckpointError, match="model.in_view_channels"):
+        backbone_task.pretrained_params(str(folder), TINY_MODEL)

@@ -30,7 +30,7 @@ def _read_manifest(folder: pathlib.Path) -> dict:
     return weights_folder.read_manifest(folder, architecture=ARCHITECTURE, what="backbone")
 
 
-def _template(model):
+def parameter_template(model):
     """The parameter tree of `model` (shapes only matter), for checking and restoring."""
     import jax
     import jax.numpy as jnp
@@ -51,8 +51,8 @@ def _load_weights_folder(folder: pathlib.Path):
     except ConfigError as err:
         raise CheckpointError(f"{folder / MANIFEST_NAME}: its model does not build ({err})"
                               ) from err
-    params = weights_folder.read_params(folder, _template(model), architecture=ARCHITECTURE,
-                                        what="backbone")
+    params = weights_folder.read_params(folder, parameter_template(model),
+                                        architecture=ARCHITECTURE, what="backbone")
     return model, params, manifest
 
 

@@ -106,6 +106,13 @@ def correlation_volume(left_features: jax.Array, right_features: jax.Array,
     return jnp.stack(channels, axis=-1)
 
 
+def in_view_bins(correlation: jax.Array) -> jax.Array:
+    """(B, h, w, D) -> (B, h, w, D) float: 1 where bin d's match x - d lies inside the image."""
+    width, bins = correlation.shape[2], correlation.shape[3]
+    inside = jnp.arange(width)[:, None] >= jnp.arange(bins)[None, :]
+    return jnp.broadcast_to(inside.astype(correlation.dtype), correlation.shape)
+
+
 def backbone_output(disparity: jax.Array, max_disparity: float) -> tuple[jax.Array, jax.Array]:
     """DrStereo's disparity as the Backbone protocol wants it (pure; works with symbolic shapes).
 
@@ -154,6 +161,9 @@ class DrStereo(nn.Module):
       hourglass_widths: channels of the aggregation at 1/4, 1/8, 1/16 and 1/32.
       refine: add the 1/2-resolution edge-aware residual refinement.
       refine_width: channels of that refinement.
+      in_view_channels: give the aggregation one more channel per disparity bin, 1 where that
+        bin's match lies inside the right image: zero-padded correlation alone does not tell
+        an unmatchable bin from a poor match, and out-of-view pixels are where it errs most.
     """
 
     max_disparity: int = 192
@@ -161,6 +171,7 @@ class DrStereo(nn.Module):
     hourglass_widths: tuple[int, int, int, int] = (64, 96, 128, 160)
     refine: bool = True
     refine_width: int = 16
+    in_view_channels: bool = False
 
     @nn.compact
     def __call__(self, left: jax.Array, right: jax.Array) -> dict[str, jax.Array]:
@@ -196,7 +207,10 @@ class DrStereo(nn.Module):
 
         w0, w1, w2, w3 = self.hourglass_widths
         context = ConvBN(w0 // 2, kernel=1)(left_quarter)
-        level0 = ResBlock(w0)(jnp.concatenate([correlation, context], axis=-1))
+        inputs = [correlation, context]
+        if self.in_view_channels:
+            inputs.append(in_view_bins(correlation))
+        level0 = ResBlock(w0)(jnp.concatenate(inputs, axis=-1))
         level1 = ResBlock(w1)(ResBlock(w1, stride=2)(level0))
         level2 = ResBlock(w2)(ResBlock(w2, stride=2)(level1))
         level3 = ResBlock(w3)(ResBlock(w3, stride=2)(level2))

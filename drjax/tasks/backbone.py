@@ -21,7 +21,8 @@ from drjax import geometry, losses, metrics
 from drjax.errors import CheckpointError, ConfigError
 
 NAME = "backbone"
-MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width")
+MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width",
+              "in_view_channels")
 BATCH_KEYS = ("left", "right", "disparity_gt", "depth_gt", "valid", "focal", "baseline", "doffs")
 # A shard's own backbone disparity, scored beside the network when present.
 REFERENCE_KEY = "disparity_backbone"
@@ -55,7 +56,8 @@ def build_model(model_config):
         raise ConfigError(f"config.model.refine_width must be > 0, got {refine_width}")
     return DrStereo(max_disparity=int(max_disparity), feature_widths=features,
                     hourglass_widths=hourglass, refine=bool(values.get("refine", True)),
-                    refine_width=refine_width)
+                    refine_width=refine_width,
+                    in_view_channels=bool(values.get("in_view_channels", False)))
 
 
 def model_defaults() -> dict:
@@ -215,6 +217,8 @@ def pretrained_params(init_from, model_config):
         return None
     _, params, manifest = learned.load(None if shipped else init_from)
     saved, wanted = _normalised_model(manifest["model"]), _normalised_model(model_config)
+    if saved != wanted and {**saved, **GROWABLE} == wanted:
+        return grow_params(params, build_model(model_config))
     if saved != wanted:
         keys = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
         where = learned.WEIGHTS_DIR if shipped else init_from
@@ -223,6 +227,32 @@ def pretrained_params(init_from, model_config):
             f"{', '.join(f'model.{k}' for k in keys)}): the weights' model {saved} vs "
             f"config.model {wanted}")
     return params
+
+
+# Model keys whose value here adds inputs that weights trained without them can start from:
+# the new kernel inputs start at zero, so the grown network computes the old one's function.
+GROWABLE = {"in_view_channels": True}
+
+
+def grow_params(params, model):
+    """`params` of a DrStereo without the GROWABLE additions, zero-extended to `model`'s shapes.
+
+    A parameter whose shape grew (only input axes do: extra channels appended last) keeps its
+    values in the leading slice and zeros elsewhere; every other parameter is copied.
+    """
+    from drjax.backbones import learned
+
+    def grow(old, new):
+        old = np.asarray(old)
+        if old.shape == new.shape:
+            return old
+        if old.ndim != new.ndim or any(o > n for o, n in zip(old.shape, new.shape)):
+            raise CheckpointError(f"cannot grow a parameter of shape {old.shape} to {new.shape}")
+        grown = np.zeros(new.shape, old.dtype)
+        grown[tuple(slice(0, size) for size in old.shape)] = old
+        return grown
+
+    return jax.tree.map(grow, params, learned.parameter_template(model))
 
 
 def _normalised_model(values) -> dict:
