@@ -49,14 +49,16 @@ def read_config(workdir):
 
 
 def write_backbone_record(workdir, data_dir) -> pathlib.Path | None:
-    """Records the prepared data set's backbone ({"name", "checkpoint", "max_disparity",
-    "data_dir"}) in workdir/backbone.json; None when the data set does not say."""
+    """Records the prepared data set's backbone ({"name", "checkpoint", "weights" (a content
+    hash, or None), "max_disparity", "data_dir"}) in workdir/backbone.json; None when the data
+    set does not say."""
     from drjax.data import pipeline
 
     info = pipeline.dataset_info(str(data_dir))
     if not info.get("backbone"):
         return None
     record = {"name": str(info["backbone"]), "checkpoint": info.get("backbone_checkpoint"),
+              "weights": info.get("backbone_weights"),
               "max_disparity": info.get("max_disparity"), "data_dir": str(data_dir)}
     target = pathlib.Path(workdir) / BACKBONE_RECORD_NAME
     with tempfile.NamedTemporaryFile("w", dir=workdir, suffix=".tmp", delete=False) as handle:
@@ -83,10 +85,27 @@ def read_backbone_record(workdir) -> dict | None:
         raise CheckpointError(f"{path}: backbone record is not valid JSON ({err})") from err
 
 
-def same_backbone_weights(a, b) -> bool:
+def same_backbone_weights(a, b, *, fingerprints=(None, None)) -> bool:
     """Whether two learned-backbone checkpoints (paths; None = the shipped weights) are the same
-    weights."""
+    weights. With both content hashes known (`fingerprints`, from records or
+    drjax.backbones.learned.weights_fingerprint), those decide: the same path can hold other
+    weights later (new shipped weights, a retrained workdir)."""
+    if all(fingerprints):
+        return fingerprints[0] == fingerprints[1]
     return (a is None) == (b is None) and (a is None or os.path.abspath(a) == os.path.abspath(b))
+
+
+def recorded_on_weights(record, checkpoint) -> bool:
+    """Whether a backbone record (a refiner's or a data set's: "checkpoint" and, if recorded,
+    "weights") names the learned-backbone weights in `checkpoint` (None = shipped)."""
+    record = record or {}
+    current = None
+    if record.get("weights"):
+        from drjax.backbones.learned import weights_fingerprint
+
+        current = weights_fingerprint(checkpoint)
+    return same_backbone_weights(record.get("checkpoint"), checkpoint,
+                                 fingerprints=(record.get("weights"), current))
 
 
 def _normalised(section) -> dict:

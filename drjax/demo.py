@@ -181,7 +181,7 @@ def default_config(backbone: str, *, from_scratch: bool = False) -> str:
     return (FROM_SCRATCH_CONFIGS if from_scratch else DEFAULT_CONFIGS)[backbone]
 
 
-def _refiner_start(config, *, say, backbone_checkpoint=None) -> str:
+def _refiner_start(config, *, say, backbone="learned", backbone_checkpoint=None) -> str:
     """What the demo's refiner starts from, in words; notes a pretrained refiner made on another
     backbone than the demo's (fine-tuning goes on: its training split adapts it)."""
     from drjax import checkpoints
@@ -194,11 +194,14 @@ def _refiner_start(config, *, say, backbone_checkpoint=None) -> str:
     if folder is None:
         return f"fine-tuned from the training run {init_from}"
     manifest = pretrained.read_manifest(folder)
-    made_on = (manifest.get("backbone") or {}).get("checkpoint")
-    if backbone_checkpoint is not None and not checkpoints.same_backbone_weights(
-            made_on, backbone_checkpoint):
+    made_on = manifest.get("backbone") or {}
+    if backbone == "learned" and not checkpoints.recorded_on_weights(made_on,
+                                                                     backbone_checkpoint):
+        trained_on = made_on.get("checkpoint") or "shipped with drjax"
+        if made_on.get("weights"):
+            trained_on += f", weights {made_on['weights']}"
         say(f"note: the pretrained refiner in {folder} was trained on the backbone "
-            f"{made_on or 'shipped with drjax'}, not {backbone_checkpoint}; fine-tuning adapts it")
+            f"{trained_on}, not {backbone_checkpoint or 'the shipped one'}; fine-tuning adapts it")
     data = manifest.get("data") or {}
     where = "the shipped pretrained refiner" if init_from == pretrained.SHIPPED else str(folder)
     return (f"fine-tuned from {where} ({pretrained.training_steps(manifest)} steps on "
@@ -340,7 +343,8 @@ def run_demo(
         raise ConfigError("--backbone-checkpoint applies to --backbone learned")
     base = _common.load_config(config, list(SMOKE_OVERRIDES if smoke else ())
                                + (["train.init_from="] if from_scratch else []) + list(overrides))
-    start_from = _refiner_start(base, say=say, backbone_checkpoint=backbone_checkpoint)
+    start_from = _refiner_start(base, say=say, backbone=backbone,
+                                backbone_checkpoint=backbone_checkpoint)
     plan = make_plan(minutes, smoke=smoke, config=base)
     timer = _common.Timer(out)
     label = {"learned": "learned (DrStereo)", "sgbm": "SGBM"}[backbone]

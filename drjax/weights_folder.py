@@ -63,6 +63,20 @@ def read_params(folder, template, *, architecture: str, what: str):
     return params
 
 
+def fingerprint(params) -> str:
+    """A short content hash of a parameter tree (hex): equal for equal weights wherever they
+    were read from (a weights folder, a training workdir), so records can tell weights apart
+    that share a name such as "the shipped weights"."""
+    import hashlib
+
+    import jax
+    from flax import serialization
+
+    host = jax.tree.map(np.asarray, params)
+    data = serialization.msgpack_serialize(serialization.to_state_dict(host))
+    return hashlib.sha256(data).hexdigest()[:16]
+
+
 def write(out_dir, params, manifest: dict) -> pathlib.Path:
     """Writes `params` and `manifest` (plus "num_parameters") into `out_dir`, atomically and
     world-readable (a folder shipped inside a wheel is read by every user)."""

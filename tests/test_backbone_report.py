@@ -92,6 +92,7 @@ def test_evaluate_publishes_the_targets_table(tmp_path):
     assert text.count(report.SECTION_START) == 1
     epe = scores["synthetic"]["learned"]["epe"]
     assert f"| EPE | {epe:.3f} px |" in text
+    assert "Where the bad pixels are" in text and "D1-3px on the matchable pixels" in text
     assert "| 375x1242 pair | 2.500 s |" in text
     assert f"of {weights} on" in text
 

@@ -96,3 +96,20 @@ def test_model_key_added_later_reads_as_its_default_and_a_change_is_named():
     with pytest.raises(CheckpointError, match="old: .*model.residual_activation: saved 'linear' "
                                               "vs 'expm1'"):
         checkpoints.require_same_model(ConfigDict(older), changed, where="old")
+
+
+def test_same_backbone_weights_trusts_content_hashes_over_paths(tmp_path):
+    from _tiny_backbone import write_tiny_weights
+
+    from drjax.backbones import learned
+
+    assert checkpoints.same_backbone_weights(None, None)
+    assert not checkpoints.same_backbone_weights(None, "w")
+    # New weights under the same name (new shipped weights, a retrained folder) differ.
+    assert not checkpoints.same_backbone_weights(None, None, fingerprints=("aa", "bb"))
+    assert checkpoints.same_backbone_weights("x/../w", "w", fingerprints=(None, "bb"))
+    folder = write_tiny_weights(tmp_path / "w")
+    record = {"checkpoint": str(folder), "weights": learned.weights_fingerprint(str(folder))}
+    assert checkpoints.recorded_on_weights(record, str(folder))
+    assert not checkpoints.recorded_on_weights({**record, "weights": "0" * 16}, str(folder))
+    assert checkpoints.recorded_on_weights({"checkpoint": None}, None)  # older records: paths

@@ -7,8 +7,10 @@ import pathlib
 import cv2
 import numpy as np
 import pytest
+from _tiny_backbone import write_tiny_weights
 
 from drjax import cli, demo
+from drjax.backbones import learned
 from drjax.errors import ConfigError
 from drjax.experiments import _common
 
@@ -151,7 +153,11 @@ def test_the_demo_fine_tunes_the_shipped_refiner_and_says_so(tmp_path):
     steps = pretrained.training_steps(pretrained.read_manifest(pretrained.WEIGHTS_DIR))
     assert said.startswith(f"fine-tuned from the shipped pretrained refiner ({steps} steps on ")
     assert notes == []
-    demo._refiner_start(config, say=notes.append, backbone_checkpoint=str(tmp_path))
-    assert len(notes) == 1 and str(tmp_path) in notes[0] and "fine-tuning adapts it" in notes[0]
+    other = write_tiny_weights(tmp_path / "other")
+    demo._refiner_start(config, say=notes.append, backbone_checkpoint=str(other))
+    assert len(notes) == 1 and str(other) in notes[0] and "fine-tuning adapts it" in notes[0]
+    # The shipped refiner records the shipped backbone's content hash, which matches today.
+    made_on = pretrained.read_manifest(pretrained.WEIGHTS_DIR)["backbone"]
+    assert made_on["weights"] == learned.weights_fingerprint(None)
     config.train.init_from = ""
     assert demo._refiner_start(config, say=notes.append) == "trained from random weights"

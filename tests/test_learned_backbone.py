@@ -379,8 +379,12 @@ def test_workdir_and_weights_folder_give_the_same_disparity(trained, weights_dir
     from_folder = make_backbone("learned", checkpoint=weights_dir)
     assert isinstance(from_folder, learned.LearnedBackbone)
     assert from_workdir.max_disparity == from_folder.max_disparity == 32.0
-    assert from_folder.describe() == {"name": "learned", "checkpoint": str(weights_dir),
-                                      "max_disparity": 32.0}
+    described = from_folder.describe()
+    assert described == {"name": "learned", "checkpoint": str(weights_dir),
+                         "max_disparity": 32.0, "weights": described["weights"]}
+    # The content hash is the weights', not the path's: both routes to them give it.
+    assert len(described["weights"]) == 16 and described["weights"] == from_workdir.fingerprint
+    assert from_folder.fingerprint != learned.weights_fingerprint(None)
     disparity_a, valid_a = from_workdir(left, right)
     disparity_b, valid_b = from_folder(left, right)
     np.testing.assert_array_equal(disparity_a, disparity_b)

@@ -62,3 +62,9 @@ def test_region_sums_pool_into_shares_of_pixels_and_of_bad_pixels():
     assert by_name["out_of_view"]["epe"] == pytest.approx(10.0)
     assert by_name["out_of_view"]["bad_3px_share"] == 1.0 and by_name["interior"]["d1_3px"] == 0
     assert by_name["occluded"]["epe"] == pytest.approx(0.5)
+    assert report.matchable_d1(pooled) == 0.0  # only the out-of-view pixels erred by > 3 px
+    lines = report.regions_markdown({"by_region": {"learned": pooled, "sgbm": pooled}},
+                                    reference="sgbm")
+    assert "| out of view | 6.2 % | 10.00 / 100.0 % / 100 % | 10.00 / 100.0 % / 100 % |" in lines
+    assert lines[-1] == ("D1-3px on the matchable pixels (interior and edges): learned 0.0 %, "
+                         "sgbm 0.0 %.")

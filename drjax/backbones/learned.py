@@ -80,10 +80,26 @@ def load(checkpoint=None):
     """(DrStereo module, params, manifest) from `checkpoint` (None = the shipped weights).
 
     Cached per resolved path and file times, so repackaged or retrained weights are reread."""
+    return _load(*_cache_key(checkpoint))
+
+
+def weights_fingerprint(checkpoint=None) -> str:
+    """The content hash of the backbone weights in `checkpoint` (None = the shipped weights):
+    what prepared data sets and refiners record, so that shipping new weights under the same
+    name is noticed."""
+    return _fingerprint(*_cache_key(checkpoint))
+
+
+def _cache_key(checkpoint) -> tuple:
     if checkpoint is None:
-        return _load(None, ())
+        return None, ()
     path = pathlib.Path(checkpoint).expanduser().absolute()
-    return _load(str(path), _version(path))
+    return str(path), _version(path)
+
+
+@functools.lru_cache(maxsize=4)
+def _fingerprint(checkpoint: str | None, version: tuple) -> str:
+    return weights_folder.fingerprint(_load(checkpoint, version)[1])
 
 
 @functools.lru_cache(maxsize=4)
@@ -148,10 +164,15 @@ class LearnedBackbone:
     def max_disparity(self) -> float:
         return float(self.model.max_disparity)
 
+    @property
+    def fingerprint(self) -> str:
+        """The content hash of these weights (`weights_fingerprint`)."""
+        return weights_fingerprint(self.checkpoint)
+
     def describe(self) -> dict:
         """What a prepared data set or a refiner checkpoint records about this backbone."""
         return {"name": self.name, "checkpoint": self.checkpoint,
-                "max_disparity": self.max_disparity}
+                "max_disparity": self.max_disparity, "weights": self.fingerprint}
 
     def __call__(self, left, right, calibration=None):
         from drjax.backbones.stereo_net import MIN_SIZE, backbone_output
@@ -184,4 +205,9 @@ def package_weights(workdir, out_dir, *, extra: dict | None = None) -> pathlib.P
         **(extra or {})})
 
 
-load.cache_clear = _load.cache_clear  # type: ignore[attr-defined]
+def _clear_caches() -> None:
+    _load.cache_clear()
+    _fingerprint.cache_clear()
+
+
+load.cache_clear = _clear_caches  # type: ignore[attr-defined]

@@ -183,15 +183,36 @@ def markdown(result: Mapping, *, reference: str = "reference", title: str = "") 
             lines.append(f"| {span} | {100 * ours['pixel_share']:.1f} % | {cell(ours)} | "
                          f"{cell(theirs)} |")
     if "by_region" in result:
-        lines += ["", "By pixel region (`drjax.pixel_regions`; pixels pooled; EPE px / D1-3px / "
-                  "share of all bad pixels):", "",
-                  f"| region | share of pixels | learned | {reference} |", "|---|---|---|---|"]
-        for ours, theirs in zip(result["by_region"]["learned"], result["by_region"][reference]):
-            cell = lambda v: "-" if v["pixel_share"] == 0 else (  # noqa: E731
-                f"{v['epe']:.2f} / {100 * v['d1_3px']:.1f} % / {100 * v['bad_3px_share']:.0f} %")
-            lines.append(f"| {ours['region'].replace('_', ' ')} | "
-                         f"{100 * ours['pixel_share']:.1f} % | {cell(ours)} | {cell(theirs)} |")
+        lines += [""] + regions_markdown(result, reference=reference)
     return "\n".join(lines) + "\n"
+
+
+def regions_markdown(result: Mapping, *, reference: str = "reference") -> list[str]:
+    """The lines of the by-region table of `compare_backbones`' result, with the D1-3px of the
+    pixels a matcher can match (interior and edges) under it."""
+    lines = ["By pixel region (`drjax.pixel_regions`; pixels pooled; EPE px / D1-3px / share of "
+             "all bad pixels):", "", f"| region | share of pixels | learned | {reference} |",
+             "|---|---|---|---|"]
+    ours_all, theirs_all = result["by_region"]["learned"], result["by_region"][reference]
+    for ours, theirs in zip(ours_all, theirs_all):
+        cell = lambda v: "-" if v["pixel_share"] == 0 else (  # noqa: E731
+            f"{v['epe']:.2f} / {100 * v['d1_3px']:.1f} % / {100 * v['bad_3px_share']:.0f} %")
+        lines.append(f"| {ours['region'].replace('_', ' ')} | {100 * ours['pixel_share']:.1f} % "
+                     f"| {cell(ours)} | {cell(theirs)} |")
+    matchable = [matchable_d1(rows) for rows in (ours_all, theirs_all)]
+    if all(np.isfinite(matchable)):
+        lines += ["", f"D1-3px on the matchable pixels (interior and edges): learned "
+                  f"{100 * matchable[0]:.1f} %, {reference} {100 * matchable[1]:.1f} %."]
+    return lines
+
+
+def matchable_d1(regions: list[dict]) -> float:
+    """Pooled D1-3px over the interior and edge regions of a `by_region` list (nan if empty)."""
+    rows = [row for row in regions if row["region"] in ("interior", "edge")]
+    share = sum(row["pixel_share"] for row in rows)
+    if share == 0:
+        return float("nan")
+    return sum(row["pixel_share"] * row["d1_3px"] for row in rows) / share
 
 
 # The learned backbone's targets: accuracy relative to SGBM on the same held-out pairs, speed
@@ -245,6 +266,9 @@ def targets_markdown(heldout: Mapping, bench: Mapping | None = None, *,
                   f"{bench.get('cpu_count', '?')} cores, {bench.get('timestamp', '')}."]
     if source:
         lines += ["", f"Accuracy: {source}."]
+    if "by_region" in synthetic:
+        lines += ["", "Where the bad pixels are, on the same split:", ""]
+        lines += regions_markdown(synthetic, reference=reference)
     return "\n".join(lines) + "\n"
 
 

@@ -85,7 +85,7 @@ def choose_backbone(args, warn=None):
             raise ValueError("--backbone-checkpoint only applies to --backbone learned")
     if recorded and (chosen != recorded or (
             chosen == "learned"
-            and not checkpoints.same_backbone_weights(checkpoint, record.get("checkpoint")))):
+            and not checkpoints.recorded_on_weights(record, checkpoint))):
         def describe(name, weights):
             return f"{name!r}" + (f" ({weights or 'shipped weights'})" if name == "learned" else "")
 

@@ -249,6 +249,9 @@ def prepare_dataset(
         "backbone": backbone_name,
         "backbone_checkpoint": (None if callable(backbone) else
                                 _jsonable_path((backbone_options or {}).get("checkpoint"))),
+        # A content hash for network backbones: a checkpoint path or "shipped" names weights
+        # that can change under it.
+        "backbone_weights": getattr(probe, "fingerprint", None),
         "max_disparity": float(probe.max_disparity),
         "num_folds": int(num_folds),
         "test_fraction": float(test_fraction),

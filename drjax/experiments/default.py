@@ -165,8 +165,9 @@ def pretrained_fits(data_dir, model_config) -> bool:
     except CheckpointError:  # another network
         return False
     return (info.get("backbone") == made_on.get("name") == "learned"
-            and checkpoints.same_backbone_weights(info.get("backbone_checkpoint"),
-                                                  made_on.get("checkpoint")))
+            and checkpoints.same_backbone_weights(
+                info.get("backbone_checkpoint"), made_on.get("checkpoint"),
+                fingerprints=(info.get("backbone_weights"), made_on.get("weights"))))
 
 
 def run_pretrained(setup: Setup, *, min_count: int = 20) -> dict[str, Any] | None:
