@@ -85,7 +85,8 @@ def shading_panel(
     Args:
       path: PNG to write.
       rows: (name, panels) per example: panels[0] the left image (H, W, 3) uint8 or float in
-        [0, 1], the others (H, W) grey images in [0, 1]; one title per panel.
+        [0, 1], the others (H, W) grey or (H, W, 3) colour images in [0, 1]; one title per
+        panel.
     """
     if not rows:
         raise ValueError("shading_panel needs at least one row")

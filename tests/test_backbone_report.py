@@ -5,6 +5,7 @@ import contextlib
 import io
 import json
 
+import cv2
 import pytest
 from _tiny_backbone import write_tiny_weights
 
@@ -87,6 +88,9 @@ def test_evaluate_publishes_the_targets_table(tmp_path):
     written = (tmp_path / "eval" / "backbone_eval.md").read_text()
     assert "| disparity (px) | share of pixels |" in written
     assert "| out of view |" in written
+    figure = cv2.imread(str(tmp_path / "eval" / "backbone_regions.png"))
+    assert figure is not None and figure.shape[1] > figure.shape[0] > 0
+    assert "backbone_regions.png" in written
     text = page.read_text()
     assert text.startswith("# results") and "stale table" not in text
     assert text.count(report.SECTION_START) == 1

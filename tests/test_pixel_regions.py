@@ -68,3 +68,19 @@ def test_region_sums_pool_into_shares_of_pixels_and_of_bad_pixels():
     assert "| out of view | 6.2 % | 10.00 / 100.0 % / 100 % | 10.00 / 100.0 % / 100 % |" in lines
     assert lines[-1] == ("D1-3px on the matchable pixels (interior and edges): learned 0.0 %, "
                          "sgbm 0.0 %.")
+
+
+def test_region_panels_colour_the_regions_and_scale_the_errors():
+    gt = step_scene()
+    labels = region_labels(gt)
+    mask = np.ones(gt.shape, bool)
+    mask[0] = False
+    example = {"disparity_gt": gt, "disparity_backbone": gt + 10.0,
+               "left": np.zeros(gt.shape + (3,), np.uint8)}
+    left, regions, learned, reference = report.region_panels(example, gt + 1.0, labels, mask)
+    assert left.shape == regions.shape == (5, 64, 3)
+    np.testing.assert_allclose(regions[1, 0], report.REGION_COLOURS[OUT_OF_VIEW])
+    np.testing.assert_allclose(regions[1, 20], report.REGION_COLOURS[OCCLUDED])
+    assert not regions[0].any()  # not scored: black
+    np.testing.assert_allclose(learned[1:], 1.0 / report.ERROR_DISPLAY_MAX, rtol=1e-6)
+    assert learned[0].max() == 0.0 and reference[1:].min() == 1.0  # 10 px clips to white

@@ -112,9 +112,14 @@ def _image_metrics(disparity, example, mask) -> dict[str, float]:
 
 
 def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float = 100.0,
-                      reference: str = "reference", progress: bool = True) -> dict:
+                      reference: str = "reference", progress: bool = True,
+                      visit=None) -> dict:
     """Scores `backbone` (a drjax backbone callable) and the examples' own
     "disparity_backbone" (named `reference`) on full-size prepared examples.
+
+    `visit(example, disparity, labels, mask)`, when given, sees each image's learned
+    disparity (H, W) px, its region labels (drjax.pixel_regions) and its scored mask, e.g. to
+    draw them (`region_panels`).
 
     Returns:
       {"rows": [{"id", "num_pixels", "learned": {metric}, reference: {metric}, "seconds"}],
@@ -139,6 +144,8 @@ def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float
         ranges[reference].append(disparity_ranges(example["disparity_backbone"], example, mask))
         labels = region_labels(example["disparity_gt"], example.get("valid"))
         regions["learned"].append(region_sums(disparity, example, mask, labels))
+        if visit is not None:
+            visit(example, disparity, labels, mask)
         regions[reference].append(region_sums(example["disparity_backbone"], example, mask,
                                               labels))
         rows.append({
@@ -204,6 +211,23 @@ def regions_markdown(result: Mapping, *, reference: str = "reference") -> list[s
         lines += ["", f"D1-3px on the matchable pixels (interior and edges): learned "
                   f"{100 * matchable[0]:.1f} %, {reference} {100 * matchable[1]:.1f} %."]
     return lines
+
+
+# Display colours (RGB in [0, 1]) of the regions, in drjax.pixel_regions.REGIONS order.
+REGION_COLOURS = ((0.55, 0.55, 0.55), (1.0, 0.85, 0.1), (0.2, 0.45, 1.0), (0.9, 0.15, 0.15))
+ERROR_DISPLAY_MAX = 5.0  # px: an error map is white at this disparity error and above
+
+
+def region_panels(example, disparity, labels, mask) -> list[np.ndarray]:
+    """One image's panels for `drjax.figures.shading_panel`: the left image, its regions in
+    REGION_COLOURS (black where nothing is scored), and the |error| maps of the learned
+    disparity and of the example's "disparity_backbone" (grey, 0 to ERROR_DISPLAY_MAX px)."""
+    mask = np.asarray(mask, bool)
+    gt = np.asarray(example["disparity_gt"], np.float32)
+    colours = np.asarray(REGION_COLOURS, np.float32)[np.asarray(labels)] * mask[..., None]
+    errors = [np.where(mask, np.abs(np.asarray(d, np.float32) - gt), 0.0) / ERROR_DISPLAY_MAX
+              for d in (disparity, example["disparity_backbone"])]
+    return [np.asarray(example["left"]), colours] + [np.clip(e, 0.0, 1.0) for e in errors]
 
 
 def matchable_d1(regions: list[dict]) -> float:

@@ -52,6 +52,9 @@ def _machine() -> str:
     return platform.processor() or platform.machine()
 
 
+REGION_FIGURE_ROWS = 4  # held-out pairs drawn in backbone_regions.png
+
+
 def run_evaluate(args) -> dict:
     from drjax.backbones import make_backbone, report
     from drjax.data import pipeline
@@ -64,14 +67,28 @@ def run_evaluate(args) -> dict:
     data_dir = _common.prepare_once(
         out / "data" / "synthetic", source="synthetic", num_examples=args.num_examples,
         height=args.height, width=args.width, seed=args.seed, backbone="sgbm")
+    panels = []
+
+    def keep_panels(example, disparity, labels, mask):
+        if len(panels) < REGION_FIGURE_ROWS:
+            name = example["id"].decode() if isinstance(example["id"], bytes) else example["id"]
+            panels.append((str(name), report.region_panels(example, disparity, labels, mask)))
+
     results = {"synthetic": report.compare_backbones(
         backbone, pipeline.iterate_examples(data_dir, split="test"), max_depth=args.max_depth,
-        reference="sgbm")}
+        reference="sgbm", visit=keep_panels)}
     results["synthetic"]["data"] = {"seed": args.seed, "num_examples": args.num_examples,
                                     "size": [args.height, args.width], "split": "test"}
     text = report.markdown(results["synthetic"], reference="sgbm",
                            title=f"Synthetic held-out split ({results['synthetic']['num_images']} "
                            f"pairs {args.height}x{args.width}, depth <= {args.max_depth:g} m)")
+    if panels:
+        from drjax.figures import shading_panel
+
+        figure = shading_panel(out / "backbone_regions.png", panels, dpi=80, column_titles=(
+            "left image", "regions: interior grey, edge yellow, occluded blue, out of view red",
+            f"|error| learned (white >= {report.ERROR_DISPLAY_MAX:g} px)", "|error| SGBM"))
+        text += f"\nRegions and error maps of the first held-out pairs: {figure.name}\n"
     if args.middlebury:
         middlebury = _common.prepare_once(out / "data" / "middlebury", source="middlebury-v2",
                                           root=str(args.middlebury), num_folds=4,
