@@ -185,10 +185,13 @@ class EvaluationResult:
 
     rows: one dict per image: id, fold, num_pixels, max_disparity, then `<method>_<metric>`.
     summary: the metrics.json content (see `summarize`).
+    regions: regions.json: per method, the pixel-pooled scores per pixel region
+      (`drjax.pixel_regions.pooled_regions`: where the refinement gains or loses).
     """
 
     rows: list[dict[str, Any]]
     summary: dict[str, Any]
+    regions: dict[str, Any] | None = None
 
 
 def evaluate(
@@ -234,7 +237,9 @@ def evaluate_predictions(
     "disparity" (the refined estimate) and "depth_backbone", as `make_predict_fn` returns."""
     from tqdm import tqdm
 
-    rows = []
+    from drjax import pixel_regions
+
+    rows, region_rows = [], {method: [] for method in METHODS}
     for example, prediction in tqdm(pairs, desc="eval", unit="img",
                                     disable=None if progress else True):
         _check_example(example)
@@ -252,9 +257,17 @@ def evaluate_predictions(
             for name in METRIC_NAMES:
                 row[f"{method}_{name}"] = float(values[method][name])
         rows.append(row)
+        labels = pixel_regions.region_labels(example["disparity_gt"], example.get("valid"))
+        for method, disparity, depth in (
+                ("backbone", example["disparity_backbone"], prediction["depth_backbone"]),
+                ("refined", prediction["disparity"], prediction["depth"])):
+            region_rows[method].append(pixel_regions.region_sums(disparity, example, mask,
+                                                                 labels, depth))
         if on_image is not None:
             on_image(example, prediction, mask)
-    return EvaluationResult(rows=rows, summary=summarize(rows, max_depth=max_depth))
+    regions = {method: pixel_regions.pooled_regions(parts) for method, parts in region_rows.items()}
+    return EvaluationResult(rows=rows, summary=summarize(rows, max_depth=max_depth),
+                            regions=regions)
 
 
 def clamped_backbone(example: Mapping[str, np.ndarray], *, max_input_depth: float
@@ -371,15 +384,21 @@ def write_json(path: os.PathLike | str, value: Any) -> pathlib.Path:
 
 def write_evaluation(result: EvaluationResult, out_dir: os.PathLike | str, *,
                      label: str = "backbone") -> dict[str, pathlib.Path]:
-    """Writes metrics.json, per_image.csv and table.md (Table 1 layout) into `out_dir`."""
+    """Writes metrics.json, per_image.csv, table.md (Table 1 layout, then the split by pixel
+    region) and, when the result has it, regions.json into `out_dir`."""
+    from drjax import pixel_regions
+
     out_dir = pathlib.Path(out_dir)
     table = markdown_table({label: result.summary})
     table += "\n" + change_line(result.summary) + "\n"
     table += (f"\n{result.summary['num_images']} images; depth <= "
               f"{result.summary['protocol']['max_depth']:g} m, disparity < "
               f"{result.summary['protocol']['max_disparity']} px.\n")
-    return {
-        "metrics": write_json(out_dir / "metrics.json", result.summary),
-        "per_image": write_text_atomic(out_dir / "per_image.csv", rows_to_csv(result.rows)),
-        "table": write_text_atomic(out_dir / "table.md", table),
-    }
+    paths = {"metrics": write_json(out_dir / "metrics.json", result.summary),
+             "per_image": write_text_atomic(out_dir / "per_image.csv", rows_to_csv(result.rows))}
+    if result.regions is not None:
+        table += "\n" + "\n".join(pixel_regions.markdown_lines(
+            result.regions, (("backbone", "w/o DR"), ("refined", "with DR")), depth=True)) + "\n"
+        paths["regions"] = write_json(out_dir / "regions.json", result.regions)
+    paths["table"] = write_text_atomic(out_dir / "table.md", table)
+    return paths

@@ -166,7 +166,12 @@ def test_write_evaluation_files(model_and_params, tmp_path):
     depth_cell = evaluate.format_value("depth_error", summary["refined"]["depth_error"])
     assert depth_cell in table
     assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json", "per_image.csv",
-                                                          "table.md"]
+                                                          "regions.json", "table.md"]
+    regions = json.loads(paths["regions"].read_text())
+    assert [part["region"] for part in regions["refined"]] == ["interior", "edge", "occluded",
+                                                               "out_of_view"]
+    assert sum(part["pixel_share"] for part in regions["backbone"]) == pytest.approx(1.0)
+    assert "| region | share of pixels | w/o DR | with DR |" in table
 
 
 def test_markdown_table_with_spread_and_percent():

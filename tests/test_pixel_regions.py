@@ -53,8 +53,8 @@ def test_region_sums_pool_into_shares_of_pixels_and_of_bad_pixels():
     example = {"disparity_gt": gt, "depth_gt": 100.0 / gt, "doffs": 0.0}
     labels = region_labels(gt)
     predicted = np.where(labels == OUT_OF_VIEW, gt + 10.0, gt + 0.5)
-    sums = report.region_sums(predicted, example, np.ones(gt.shape, bool), labels)
-    pooled = report._pooled_regions([sums, sums])
+    sums = pixel_regions.region_sums(predicted, example, np.ones(gt.shape, bool), labels)
+    pooled = pixel_regions.pooled_regions([sums, sums])
     by_name = {row["region"]: row for row in pooled}
     assert [row["region"] for row in pooled] == list(pixel_regions.REGIONS)
     assert sum(row["pixel_share"] for row in pooled) == pytest.approx(1.0)
@@ -62,9 +62,9 @@ def test_region_sums_pool_into_shares_of_pixels_and_of_bad_pixels():
     assert by_name["out_of_view"]["epe"] == pytest.approx(10.0)
     assert by_name["out_of_view"]["bad_3px_share"] == 1.0 and by_name["interior"]["d1_3px"] == 0
     assert by_name["occluded"]["epe"] == pytest.approx(0.5)
-    assert report.matchable_d1(pooled) == 0.0  # only the out-of-view pixels erred by > 3 px
-    lines = report.regions_markdown({"by_region": {"learned": pooled, "sgbm": pooled}},
-                                    reference="sgbm")
+    assert pixel_regions.matchable_d1(pooled) == 0.0  # only out-of-view pixels erred > 3 px
+    lines = pixel_regions.markdown_lines({"learned": pooled, "sgbm": pooled},
+                                         (("learned", "learned"), ("sgbm", "sgbm")))
     assert "| out of view | 6.2 % | 10.00 / 100.0 % / 100 % | 10.00 / 100.0 % / 100 % |" in lines
     assert lines[-1] == ("D1-3px on the matchable pixels (interior and edges): learned 0.0 %, "
                          "sgbm 0.0 %.")
@@ -84,3 +84,16 @@ def test_region_panels_colour_the_regions_and_scale_the_errors():
     assert not regions[0].any()  # not scored: black
     np.testing.assert_allclose(learned[1:], 1.0 / report.ERROR_DISPLAY_MAX, rtol=1e-6)
     assert learned[0].max() == 0.0 and reference[1:].min() == 1.0  # 10 px clips to white
+
+
+def test_error_sums_take_a_models_own_depth_where_given():
+    gt = np.array([[4.0, 8.0]])
+    example = {"disparity_gt": gt, "depth_gt": 100.0 / gt}
+    everything = [np.ones(gt.shape, bool)]
+    # A depth model's disparity of 0 (its depth was <= 0) is not a depth of f b / 1e-3 m.
+    predicted_depth = np.array([[-1.0, 12.5]])
+    own = pixel_regions.error_sums(np.array([[0.0, 8.0]]), example, everything, predicted_depth)
+    assert own[0]["depth_abs_error"] == pytest.approx(26.0)
+    derived = pixel_regions.error_sums(np.array([[5.0, 8.0]]), example, everything)
+    assert derived[0]["depth_abs_error"] == pytest.approx(5.0)
+    assert derived[0]["abs_error"] == pytest.approx(1.0) and derived[0]["bad_3px"] == 0

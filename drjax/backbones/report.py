@@ -14,25 +14,12 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
+from drjax import pixel_regions
+
 METRICS = ("depth_error", "epe", "d1_1px", "d1_3px")
 # True-disparity ranges (px) of the breakdown: far (small disparity) to near. The far ones hold
 # most pixels and, since depth error grows as Z^2 eps_d / (f b), most of the metres.
 DISPARITY_EDGES = (0.0, 8.0, 16.0, 32.0, 64.0, float("inf"))
-
-
-def _error_sums(disparity, example, selections) -> list[dict]:
-    """Pixel sums of one image's errors over each boolean (H, W) selection."""
-    disparity = np.asarray(disparity, np.float64)
-    gt = np.asarray(example["disparity_gt"], np.float64)
-    depth_gt = np.asarray(example["depth_gt"], np.float64)
-    error = np.abs(disparity - gt)
-    doffs = float(np.asarray(example.get("doffs", 0.0)))
-    # Z (d + doffs) = f b for both, so the prediction's depth follows from the true one.
-    depth = depth_gt * (gt + doffs) / np.maximum(disparity + doffs, 1e-3)
-    return [{"pixels": int(inside.sum()), "abs_error": float(error[inside].sum()),
-             "bad_3px": int((error[inside] > 3.0).sum()),
-             "depth_abs_error": float(np.abs(depth - depth_gt)[inside].sum())}
-            for inside in selections]
 
 
 def disparity_ranges(disparity, example, mask, edges=DISPARITY_EDGES) -> list[dict]:
@@ -49,55 +36,16 @@ def disparity_ranges(disparity, example, mask, edges=DISPARITY_EDGES) -> list[di
     """
     gt = np.asarray(example["disparity_gt"], np.float64)
     mask = np.asarray(mask, bool)
-    return _error_sums(disparity, example, [mask & (gt >= low) & (gt < high)
-                                            for low, high in zip(edges[:-1], edges[1:])])
-
-
-def region_sums(disparity, example, mask, labels) -> list[dict]:
-    """`disparity_ranges`' sums per pixel region (drjax.pixel_regions.REGIONS order), given
-    the image's (H, W) region `labels`."""
-    from drjax.pixel_regions import REGIONS
-
-    mask = np.asarray(mask, bool)
-    return _error_sums(disparity, example, [mask & (labels == index)
-                                            for index in range(len(REGIONS))])
-
-
-def _pool(rows_per_image: list[list[dict]]) -> list[dict]:
-    """Pixel-pooled EPE, D1-3px and depth error per part, with each part's pixel share and its
-    share of all bad (> 3 px) pixels."""
-    total = sum(row["pixels"] for image in rows_per_image for row in image) or 1
-    bad_total = sum(row["bad_3px"] for image in rows_per_image for row in image) or 1
-    pooled = []
-    for index in range(len(rows_per_image[0]) if rows_per_image else 0):
-        rows = [image[index] for image in rows_per_image]
-        pixels = sum(row["pixels"] for row in rows)
-        mean = (lambda key: sum(row[key] for row in rows) / pixels) if pixels else (
-            lambda key: float("nan"))
-        pooled.append({"pixel_share": pixels / total, "epe": mean("abs_error"),
-                       "d1_3px": mean("bad_3px"), "depth_error": mean("depth_abs_error"),
-                       "bad_3px_share": sum(row["bad_3px"] for row in rows) / bad_total})
-    return pooled
-
-
-_EMPTY = {"pixel_share": 0.0, "epe": float("nan"), "d1_3px": float("nan"),
-          "depth_error": float("nan"), "bad_3px_share": float("nan")}
+    return pixel_regions.error_sums(disparity, example, [
+        mask & (gt >= low) & (gt < high) for low, high in zip(edges[:-1], edges[1:])])
 
 
 def _pooled_ranges(per_image: list[list[dict]], edges=DISPARITY_EDGES) -> list[dict]:
     """Pixel-pooled EPE, D1-3px and depth error per range, with each range's pixel share."""
-    pooled = _pool(per_image) or [dict(_EMPTY) for _ in edges[1:]]
+    pooled = pixel_regions.pool(per_image) or [dict(pixel_regions.EMPTY_PART)
+                                               for _ in edges[1:]]
     for row, low, high in zip(pooled, edges[:-1], edges[1:]):
         row.update(low=low, high=None if np.isinf(high) else high)
-    return pooled
-
-
-def _pooled_regions(per_image: list[list[dict]]) -> list[dict]:
-    from drjax.pixel_regions import REGIONS
-
-    pooled = _pool(per_image) or [dict(_EMPTY) for _ in REGIONS]
-    for row, name in zip(pooled, REGIONS):
-        row["region"] = name
     return pooled
 
 
@@ -131,8 +79,6 @@ def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float
 
     from drjax.evaluate import evaluation_mask_for
 
-    from drjax.pixel_regions import region_labels
-
     rows, ranges, regions = [], {"learned": [], reference: []}, {"learned": [], reference: []}
     for example in tqdm(examples, desc="backbones", unit="img", disable=None if progress else True):
         mask, used = evaluation_mask_for(example, max_depth=max_depth, max_disparity=None)
@@ -142,12 +88,12 @@ def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float
         name = example["id"].decode() if isinstance(example["id"], bytes) else str(example["id"])
         ranges["learned"].append(disparity_ranges(disparity, example, mask))
         ranges[reference].append(disparity_ranges(example["disparity_backbone"], example, mask))
-        labels = region_labels(example["disparity_gt"], example.get("valid"))
-        regions["learned"].append(region_sums(disparity, example, mask, labels))
+        labels = pixel_regions.region_labels(example["disparity_gt"], example.get("valid"))
+        regions["learned"].append(pixel_regions.region_sums(disparity, example, mask, labels))
         if visit is not None:
             visit(example, disparity, labels, mask)
-        regions[reference].append(region_sums(example["disparity_backbone"], example, mask,
-                                              labels))
+        regions[reference].append(pixel_regions.region_sums(example["disparity_backbone"],
+                                                            example, mask, labels))
         rows.append({
             "id": name, "num_pixels": int(mask.sum()), "max_disparity": used,
             "seconds": seconds,
@@ -162,7 +108,8 @@ def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float
         result[method] = {m: float(np.mean([row[method][m] for row in counted])) if counted
                           else float("nan") for m in METRICS}
     result["by_disparity"] = {method: _pooled_ranges(images) for method, images in ranges.items()}
-    result["by_region"] = {method: _pooled_regions(images) for method, images in regions.items()}
+    result["by_region"] = {method: pixel_regions.pooled_regions(images)
+                           for method, images in regions.items()}
     # The first call compiles the network for the image size; later calls are the speed.
     steady = [row["seconds"] for row in rows[1:]] or [row["seconds"] for row in rows]
     result["seconds_per_pair"] = float(np.median(steady)) if steady else float("nan")
@@ -190,27 +137,9 @@ def markdown(result: Mapping, *, reference: str = "reference", title: str = "") 
             lines.append(f"| {span} | {100 * ours['pixel_share']:.1f} % | {cell(ours)} | "
                          f"{cell(theirs)} |")
     if "by_region" in result:
-        lines += [""] + regions_markdown(result, reference=reference)
+        lines += [""] + pixel_regions.markdown_lines(
+            result["by_region"], (("learned", "learned"), (reference, reference)))
     return "\n".join(lines) + "\n"
-
-
-def regions_markdown(result: Mapping, *, reference: str = "reference") -> list[str]:
-    """The lines of the by-region table of `compare_backbones`' result, with the D1-3px of the
-    pixels a matcher can match (interior and edges) under it."""
-    lines = ["By pixel region (`drjax.pixel_regions`; pixels pooled; EPE px / D1-3px / share of "
-             "all bad pixels):", "", f"| region | share of pixels | learned | {reference} |",
-             "|---|---|---|---|"]
-    ours_all, theirs_all = result["by_region"]["learned"], result["by_region"][reference]
-    for ours, theirs in zip(ours_all, theirs_all):
-        cell = lambda v: "-" if v["pixel_share"] == 0 else (  # noqa: E731
-            f"{v['epe']:.2f} / {100 * v['d1_3px']:.1f} % / {100 * v['bad_3px_share']:.0f} %")
-        lines.append(f"| {ours['region'].replace('_', ' ')} | {100 * ours['pixel_share']:.1f} % "
-                     f"| {cell(ours)} | {cell(theirs)} |")
-    matchable = [matchable_d1(rows) for rows in (ours_all, theirs_all)]
-    if all(np.isfinite(matchable)):
-        lines += ["", f"D1-3px on the matchable pixels (interior and edges): learned "
-                  f"{100 * matchable[0]:.1f} %, {reference} {100 * matchable[1]:.1f} %."]
-    return lines
 
 
 # Display colours (RGB in [0, 1]) of the regions, in drjax.pixel_regions.REGIONS order.
@@ -228,15 +157,6 @@ def region_panels(example, disparity, labels, mask) -> list[np.ndarray]:
     errors = [np.where(mask, np.abs(np.asarray(d, np.float32) - gt), 0.0) / ERROR_DISPLAY_MAX
               for d in (disparity, example["disparity_backbone"])]
     return [np.asarray(example["left"]), colours] + [np.clip(e, 0.0, 1.0) for e in errors]
-
-
-def matchable_d1(regions: list[dict]) -> float:
-    """Pooled D1-3px over the interior and edge regions of a `by_region` list (nan if empty)."""
-    rows = [row for row in regions if row["region"] in ("interior", "edge")]
-    share = sum(row["pixel_share"] for row in rows)
-    if share == 0:
-        return float("nan")
-    return sum(row["pixel_share"] * row["d1_3px"] for row in rows) / share
 
 
 # The learned backbone's targets: accuracy relative to SGBM on the same held-out pairs, speed
@@ -292,7 +212,8 @@ def targets_markdown(heldout: Mapping, bench: Mapping | None = None, *,
         lines += ["", f"Accuracy: {source}."]
     if "by_region" in synthetic:
         lines += ["", "Where the bad pixels are, on the same split:", ""]
-        lines += regions_markdown(synthetic, reference=reference)
+        lines += pixel_regions.markdown_lines(
+            synthetic["by_region"], (("learned", "learned"), (reference, reference)))
     return "\n".join(lines) + "\n"
 
 
