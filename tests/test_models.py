@@ -137,3 +137,23 @@ def test_every_config_builds_its_model(name):
                 "refiner_pretrain_finetune"):
         assert model.extra_inputs == () and model.max_input_depth is None
         assert not model.gate_residual
+
+
+@pytest.mark.parametrize("mode", ["multiplicative", "additive"])
+def test_refined_depth_stays_in_front_of_the_camera(mode):
+    from drjax.models.refiner import MIN_DEPTH_RATIO
+
+    model = build_model({"features": (4, 8), "mode": mode})
+    inputs = _scene()
+    params = jax.eval_shape(model.init, KEY, **inputs)["params"]
+    params = jax.tree.map(lambda s: np.zeros(s.shape, np.float32), params)
+    # Head biases that put every refined depth behind the camera: Z_a (1 - 3), Z_a - 1000 c.
+    bias = -3.0 if mode == "multiplicative" else -1000.0
+    head = params["UNet_0"]["residual_head"]
+    head["bias"] = np.full_like(head["bias"], bias)
+    out = jax.jit(model.apply)({"params": params}, **inputs)
+    assert float(jnp.max(out["residual"])) < 0
+    raw = np.asarray(out["depth_backbone"]) + np.asarray(out["residual"]) * (
+        np.asarray(out["depth_backbone"]) if mode == "multiplicative" else 1.0)
+    assert np.all(raw < 0)
+    np.testing.assert_allclose(out["depth"], MIN_DEPTH_RATIO * out["depth_backbone"], rtol=1e-6)

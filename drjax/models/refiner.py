@@ -48,6 +48,10 @@ def _per_image_mean(values: jax.Array, valid: jax.Array) -> jax.Array:
     return losses.masked_mean(values, valid, axis=(-2, -1))[..., None, None]
 
 
+# Refined depth is kept >= this fraction of the backbone's depth (metres / metres).
+MIN_DEPTH_RATIO = 0.05
+
+
 class DepthRefiner(nn.Module):
     """Refines backbone depth. All array inputs are batched.
 
@@ -91,7 +95,8 @@ class DepthRefiner(nn.Module):
             "backbone_valid" is in extra_inputs).
 
         Returns:
-          dict with "depth" (B, H, W) refined depth in metres, "residual" (B, H, W) the network
+          dict with "depth" (B, H, W) refined depth in metres (>= MIN_DEPTH_RATIO times the
+          backbone's), "residual" (B, H, W) the network
           output f, "depth_backbone" (B, H, W) Z_a in metres.
         """
         if self.residual_activation not in RESIDUAL_ACTIVATIONS:
@@ -151,4 +156,7 @@ class DepthRefiner(nn.Module):
             out = out * jnp.exp(log_centre)
         residual = jnp.where(usable, out, 0.0)
         depth = losses.refine_depth(depth_backbone, residual, mode=self.mode)
+        # A linear residual can reach f <= -1: depth at or behind the camera. The loss trains
+        # the residual, so this floor changes no gradient, only what the depth output says.
+        depth = jnp.maximum(depth, MIN_DEPTH_RATIO * depth_backbone)
         return {"depth": depth, "residual": residual, "depth_backbone": depth_backbone}
