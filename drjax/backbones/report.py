@@ -90,10 +90,10 @@ def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float
         ranges[reference].append(disparity_ranges(example["disparity_backbone"], example, mask))
         labels = pixel_regions.region_labels(example["disparity_gt"], example.get("valid"))
         regions["learned"].append(pixel_regions.region_sums(disparity, example, mask, labels))
-        if visit is not None:
-            visit(example, disparity, labels, mask)
         regions[reference].append(pixel_regions.region_sums(example["disparity_backbone"],
                                                             example, mask, labels))
+        if visit is not None:
+            visit(example, disparity, labels, mask)
         rows.append({
             "id": name, "num_pixels": int(mask.sum()), "max_disparity": used,
             "seconds": seconds,
