@@ -97,3 +97,41 @@ def test_error_sums_take_a_models_own_depth_where_given():
     derived = pixel_regions.error_sums(np.array([[5.0, 8.0]]), example, everything)
     assert derived[0]["depth_abs_error"] == pytest.approx(5.0)
     assert derived[0]["abs_error"] == pytest.approx(1.0) and derived[0]["bad_3px"] == 0
+
+
+def test_a_learned_backbone_data_set_is_not_reused_after_its_weights_change(tmp_path):
+    import json
+
+    import jax
+    from _tiny_backbone import TINY_MODEL
+
+    from drjax import weights_folder
+    from drjax.backbones import learned
+    from drjax.errors import InputError
+    from drjax.experiments import _common
+    from drjax.tasks.backbone import build_model
+
+    template = learned.parameter_template(build_model(TINY_MODEL))  # shapes only: no compiling
+
+    def write_weights(seed):
+        rng = np.random.default_rng(seed)
+        params = jax.tree.map(lambda leaf: rng.normal(size=leaf.shape).astype(np.float32),
+                              template)
+        return weights_folder.write(tmp_path / "weights", params,
+                                    {"architecture": learned.ARCHITECTURE, "model": TINY_MODEL})
+
+    weights = write_weights(0)
+    options = dict(num_examples=2, backbone="learned",
+                   backbone_options={"checkpoint": str(weights)})
+    # What `drjax prepare` leaves (index and metadata) and what prepare_once marks it with.
+    prepared = tmp_path / "data" / "set"
+    prepared.mkdir(parents=True)
+    (prepared / "dataset_info.json").write_text(json.dumps({"splits": []}))
+    (prepared / "metadata.json").write_text(json.dumps(
+        {"backbone": "learned", "backbone_weights": learned.weights_fingerprint(str(weights))}))
+    (tmp_path / "data" / _common.PREPARED_MARKER).write_text(json.dumps(
+        {"options": {"source": "synthetic", **options}, "path": str(prepared)}))
+    assert _common.prepare_once(tmp_path / "data", **options) == str(prepared)  # reused
+    write_weights(1)  # other weights under the same name
+    with pytest.raises(InputError, match="prepared with learned-backbone weights"):
+        _common.prepare_once(tmp_path / "data", **options)

@@ -68,12 +68,28 @@ def prepare_once(data_dir: os.PathLike | str, *, source: str = "synthetic", **op
         if recorded["options"] != wanted:
             raise InputError(f"holds a data set prepared with {recorded['options']}, not "
                              f"{wanted}; use another --out", data_dir)
+        _require_same_backbone_weights(recorded["path"], options, data_dir)
         return recorded["path"]
     path = prepare.prepare_dataset(source, data_dir=data_dir, **options)
     from drjax.evaluate import write_json
 
     write_json(marker, {"options": wanted, "path": str(path)})
     return str(path)
+
+
+def _require_same_backbone_weights(path, options, data_dir) -> None:
+    """InputError when a data set of the learned backbone was prepared with other weights than
+    the ones its options name today (e.g. new shipped weights under the same name)."""
+    if options.get("backbone") != "learned":
+        return
+    from drjax.backbones.learned import weights_fingerprint
+    from drjax.data import pipeline
+
+    recorded = pipeline.dataset_info(path).get("backbone_weights")
+    current = weights_fingerprint((options.get("backbone_options") or {}).get("checkpoint"))
+    if recorded and recorded != current:
+        raise InputError(f"holds a data set prepared with learned-backbone weights {recorded}, "
+                         f"not today's {current}; use another --out or delete it", data_dir)
 
 
 def _jsonable(value):
