@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _tiny_backbone import random_params
 from flax import serialization
 
 from drjax import checkpoints, cli
@@ -32,22 +33,6 @@ TINY = dict(max_disparity=32, feature_widths=(8, 8), hourglass_widths=(8, 8, 8, 
 
 def tiny_model(**changes):
     return DrStereo(**{**TINY, **changes})
-
-
-def random_params(model, seed=0):
-    """LeCun-normal kernels and zero biases shaped like `model`'s parameters, without compiling
-    model.init (seconds on a busy CPU)."""
-    zeros = jnp.zeros((1, MIN_SIZE, MIN_SIZE, 3))
-    shapes = jax.eval_shape(lambda: model.init(jax.random.key(0), zeros, zeros)["params"])
-    rng = np.random.default_rng(seed)
-
-    def draw(shape):
-        if len(shape.shape) < 2:
-            return np.zeros(shape.shape, np.float32)
-        fan_in = int(np.prod(shape.shape[:-1]))
-        return (rng.normal(size=shape.shape) / np.sqrt(fan_in)).astype(np.float32)
-
-    return jax.tree.map(draw, shapes)
 
 
 @pytest.fixture(scope="module")
