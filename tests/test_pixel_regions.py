@@ -102,25 +102,13 @@ def test_error_sums_take_a_models_own_depth_where_given():
 def test_a_learned_backbone_data_set_is_not_reused_after_its_weights_change(tmp_path):
     import json
 
-    import jax
-    from _tiny_backbone import TINY_MODEL
+    from _tiny_backbone import write_tiny_weights
 
-    from drjax import weights_folder
     from drjax.backbones import learned
     from drjax.errors import InputError
     from drjax.experiments import _common
-    from drjax.tasks.backbone import build_model
 
-    template = learned.parameter_template(build_model(TINY_MODEL))  # shapes only: no compiling
-
-    def write_weights(seed):
-        rng = np.random.default_rng(seed)
-        params = jax.tree.map(lambda leaf: rng.normal(size=leaf.shape).astype(np.float32),
-                              template)
-        return weights_folder.write(tmp_path / "weights", params,
-                                    {"architecture": learned.ARCHITECTURE, "model": TINY_MODEL})
-
-    weights = write_weights(0)
+    weights = write_tiny_weights(tmp_path / "weights", seed=0)
     options = dict(num_examples=2, backbone="learned",
                    backbone_options={"checkpoint": str(weights)})
     # What `drjax prepare` leaves (index and metadata) and what prepare_once marks it with.
@@ -132,6 +120,6 @@ def test_a_learned_backbone_data_set_is_not_reused_after_its_weights_change(tmp_
     (tmp_path / "data" / _common.PREPARED_MARKER).write_text(json.dumps(
         {"options": {"source": "synthetic", **options}, "path": str(prepared)}))
     assert _common.prepare_once(tmp_path / "data", **options) == str(prepared)  # reused
-    write_weights(1)  # other weights under the same name
+    write_tiny_weights(weights, seed=1)  # other weights under the same name
     with pytest.raises(InputError, match="prepared with learned-backbone weights"):
         _common.prepare_once(tmp_path / "data", **options)

@@ -96,8 +96,8 @@ class DepthRefiner(nn.Module):
 
         Returns:
           dict with "depth" (B, H, W) refined depth in metres (>= MIN_DEPTH_RATIO times the
-          backbone's), "residual" (B, H, W) the network
-          output f, "depth_backbone" (B, H, W) Z_a in metres.
+          backbone's), "residual" (B, H, W) the network output f, "depth_backbone" (B, H, W)
+          Z_a in metres.
         """
         if self.residual_activation not in RESIDUAL_ACTIVATIONS:
             raise ValueError(f"residual_activation must be one of {RESIDUAL_ACTIVATIONS}, got "
