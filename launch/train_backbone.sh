@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
 # Reproduces the learned-backbone weights drjax ships (drjax/backbones/weights/) from nothing,
-# in two stages:
+# in five stages (all on seed-1 scenes, none of the demo's):
 #   1. configs/backbone_synthetic.py: DrStereo from random init, 9000 steps on 1000 pairs;
-#   2. configs/backbone_synthetic_finetune.py: from stage 1's weights, 6000 steps on 2000 pairs.
+#   2. configs/backbone_synthetic_finetune.py: from stage 1's weights, 6000 steps on 2000 pairs;
+#   3. the same config on 4000 pairs, 2000 steps at peak 2.5e-4;
+#   4. stage 3 grown with in-view channels (configs/backbone_synthetic_inview.py), 1500 steps at
+#      2.5e-4 on stage 3's pairs;
+#   5. configs/backbone_synthetic_inview.py: 6000 steps at 5e-4 on the same pairs.
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Interrupted? Run the same command again: each stage resumes from its latest
 # checkpoint, and a finished stage only scores its held-out split again.
 #
-#   bash launch/train_backbone.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 2)
+#   bash launch/train_backbone.sh [WORKDIR] [--config.key=value ...]   (overrides: the last stage)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 workdir="${1:-runs/backbone_synthetic}"
@@ -17,12 +21,20 @@ out="${DRJAX_WEIGHTS_OUT:-drjax/backbones/weights}"
 started=$(date +%s)
 drjax train --config configs/backbone_synthetic.py --workdir "$workdir/stage1"
 drjax train --config configs/backbone_synthetic_finetune.py --workdir "$workdir/stage2" \
-  --config.train.init_from="$workdir/stage1" "$@"
+  --config.train.init_from="$workdir/stage1"
+drjax train --config configs/backbone_synthetic_finetune.py --workdir "$workdir/stage3" \
+  --config.train.init_from="$workdir/stage2" --config.data.auto_prepare.num_examples=4000 \
+  --config.train.steps=2000 --config.train.learning_rate=2.5e-4 --config.train.warmup_steps=50
+drjax train --config configs/backbone_synthetic_inview.py --workdir "$workdir/stage4" \
+  --config.train.init_from="$workdir/stage3" --config.data.dir="$workdir/stage3/data" \
+  --config.train.steps=1500 --config.train.learning_rate=2.5e-4 --config.train.warmup_steps=50
+drjax train --config configs/backbone_synthetic_inview.py --workdir "$workdir/stage5" \
+  --config.train.init_from="$workdir/stage4" --config.data.dir="$workdir/stage3/data" "$@"
 trained=$(( $(date +%s) - started ))
 middlebury=()
 if [ -d ../shared/data/middlebury-v2 ]; then middlebury=(--middlebury ../shared/data/middlebury-v2); fi
-drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage2" \
+drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage5" \
   "${middlebury[@]}"
-drjax backbone package --workdir "$workdir/stage2" --out "$out" \
+drjax backbone package --workdir "$workdir/stage5" --out "$out" \
   --evaluation "$workdir/evaluation/backbone_eval.json" --wall-seconds "$trained" \
   --command "bash launch/train_backbone.sh $workdir $*"

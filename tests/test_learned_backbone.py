@@ -529,7 +529,22 @@ def test_shipped_weights_load_and_their_manifest_says_how_they_were_made():
     disparity, valid = backbone(left, right, None)
     assert disparity.shape == (64, 128) and np.isfinite(disparity).all()
     assert float(np.median(disparity[8:-8, 32:-8])) == pytest.approx(20.0, abs=0.5)
-    assert valid[:, :16].sum() == 0 and valid[:, 40:].mean() > 0.9  # x - d < 0 is unmatched
+    columns = np.arange(128)[None, :]
+    np.testing.assert_array_equal(valid.astype(bool), columns - disparity >= 0)  # x - d in view
+    assert valid[:, :16].mean() < 0.05 and valid[:, 40:].mean() > 0.9
+
+
+def test_the_last_stage_config_trains_the_shipped_architecture():
+    manifest = json.loads((learned.WEIGHTS_DIR / learned.MANIFEST_NAME).read_text())
+    last_stage = load_config(CONFIGS / "backbone_synthetic_inview.py")
+    assert last_stage.task == "backbone" and last_stage.model.in_view_channels
+    assert manifest["model"] == json.loads(json.dumps(last_stage.model.to_dict()))
+    assert manifest["steps"] == last_stage.train.steps
+    chain, stages = manifest, 0
+    while chain.get("init_from"):
+        chain, stages = chain["init_from"], stages + 1
+        assert chain.get("data_seed", 1) != 0  # no stage saw the demo's scenes
+    assert stages >= 4  # launch/train_backbone.sh's five stages, the grown weights between
 
 
 def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_path):
@@ -550,6 +565,17 @@ def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_
     assert from_weights["made_by"] == "bash launch/train_backbone.sh X"
     assert from_weights["steps"] == from_weights["total_steps"] == 9000
     assert from_weights["train_wall_seconds"] == 4400.0
+    # A chain of training runs (workdir -> workdir -> weights) is followed back to its start.
+    saved = json.loads((trained[0] / "config.json").read_text())
+    for name, parent, steps in (("stage2", stage1, 5), ("stage3", tmp_path / "stage2", 7)):
+        (tmp_path / name).mkdir()
+        saved["train"].update(init_from=str(parent), steps=steps)
+        (tmp_path / name / "config.json").write_text(json.dumps(saved))
+    chain = _previous_stage(str(tmp_path / "stage3"))
+    assert chain["steps"] == 7 and chain["total_steps"] == 7 + 5 + 9000
+    assert chain["init_from"]["workdir"] == str(tmp_path / "stage2")
+    assert chain["init_from"]["init_from"]["made_by"] == "bash launch/train_backbone.sh X"
+    assert chain["data"] == saved["data"]["dir"] and chain["data_seed"] == saved["seed"]
     # The CLI: a run from random init records no previous stage.
     assert cli.main(["backbone", "package", "--workdir", str(trained[0]), "--out",
                      str(tmp_path / "packed"), "--wall-seconds", "12"]) == 0

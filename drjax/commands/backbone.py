@@ -162,7 +162,8 @@ def _read_json(path, flag):
 def _previous_stage(init_from) -> dict | None:
     """What the run being packaged started from (config.train.init_from): for weights
     ("shipped" or a weights folder) their manifest's provenance, for a training workdir its
-    config's steps; None for a run from random init."""
+    config's steps and data and, in turn, what that run started from; None for a run from
+    random init. "total_steps" counts every stage back to random init."""
     if not init_from:
         return None
     from drjax import checkpoints
@@ -173,12 +174,18 @@ def _previous_stage(init_from) -> dict | None:
     if (folder / learned.MANIFEST_NAME).is_file():
         manifest = learned._read_manifest(folder)
         keys = ("made_by", "steps", "total_steps", "train_wall_seconds", "data", "data_seed",
-                "heldout", "machine")
+                "heldout", "machine", "init_from")
         return {"weights": str(init_from), **{k: manifest[k] for k in keys if k in manifest},
                 "total_steps": manifest.get("total_steps") or manifest.get("steps")}
     config = checkpoints.read_config(init_from)
-    return {"workdir": str(init_from), "steps": int(config.train.steps),
-            "total_steps": int(config.train.steps), "data": config.data.auto_prepare.to_dict()}
+    stage = {"workdir": str(init_from), "steps": int(config.train.steps),
+             "data": config.data.dir or config.data.auto_prepare.to_dict(),
+             "data_seed": int(config.seed)}
+    previous = _previous_stage(config.train.get("init_from"))  # a chain of runs: follow it back
+    if previous:
+        stage["init_from"] = previous
+    stage["total_steps"] = stage["steps"] + int((previous or {}).get("total_steps") or 0)
+    return stage
 
 
 def run(args) -> int:
