@@ -9,12 +9,15 @@ synthetic scenes of their own seed (2), disjoint from the demo's scenes (seed 0)
 backbone's training scenes (seed 1); the demo fine-tunes it on its own training split.
 
 The fine-tuning rate was chosen on validation worlds of their own, not on the demo's scenes:
-seeds 3 and 4, 200 pairs each through the shipped backbone, 439 fine-tuning steps as the demo
-ran on 2 cores, 40 held-out pairs each. With the shipped (two-stage) refiner, depth error
-3.841 / 3.671 m (backbone) -> 2.742 / 2.653 m as shipped; fine-tuned at a peak rate of 1e-4:
+seeds 3 and 4, 200 pairs each through the stage-2 backbone (the shipped one then), 439
+fine-tuning steps as the demo ran on 2 cores, 40 held-out pairs each. With the two-stage
+refiner (the shipped one then), depth error 3.841 / 3.671 m (backbone) -> 2.742 / 2.653 m as
+shipped; fine-tuned at a peak rate of 1e-4:
 2.762 / 2.616 m; at 3e-5: 2.747 / 2.605 m, the lower on both worlds. (With the first stage
 alone, on seed 3: 3e-4 2.869 m, worse than not fine-tuning, 2.841 m; 1e-4 2.840 m; 3e-5
-2.842 m.)
+2.842 m.) The rate was not chosen again for the pair shipped now (stage-5 backbone,
+three-stage refiner); on the demo's split, measured after the fact, its 715 steps moved the
+refiner 2.555 -> 2.619 m (+2.5 %).
 `drjax demo --from-scratch` trains configs/synthetic_paper.py from random weights.
 """
 

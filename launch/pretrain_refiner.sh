@@ -5,11 +5,15 @@
 #   2. stage 1, configs/refiner_pretrain.py: the paper's refiner, 5000 steps from random weights;
 #   3. drjax prepare: 2400 scenes of the same seed (the first 1200 are stage 1's);
 #   4. stage 2, configs/refiner_pretrain_finetune.py: 4000 steps from stage 1's weights;
-#   5. drjax refiner package: the weights with their manifest.
+#   5. stage 3, the same config: 3000 steps at peak 2.5e-4 from stage 2's weights on 2400 scenes
+#      of the same seed through the backbone as it ships now;
+#   6. drjax refiner package: the weights with their manifest.
+# The shipped refiner's stages 1-2 saw the backbone's earlier (stage-2) weights, the ones in git
+# before the in-view channels; this script runs all three on the backbone installed beside it.
 # Interrupted? Run the same command again: the data sets are reused and each stage resumes from
 # its latest checkpoint (every 250 steps); a finished stage is skipped.
 #
-#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 2)
+#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 3)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 workdir="${1:-runs/refiner_pretrain}"
@@ -27,7 +31,11 @@ drjax train --config configs/refiner_pretrain.py --workdir "$workdir/train" \
   --config.data.dir="$workdir/data"
 prepare "$workdir/data2" 2400
 drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage2" \
-  --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/train" "$@"
+  --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/train"
+prepare "$workdir/data3" 2400
+drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage3" \
+  --config.data.dir="$workdir/data3" --config.train.init_from="$workdir/stage2" \
+  --config.train.steps=3000 --config.train.learning_rate=2.5e-4 "$@"
 trained=$(( $(date +%s) - started ))
-drjax refiner package --workdir "$workdir/stage2" --out "$out" --wall-seconds "$trained" \
+drjax refiner package --workdir "$workdir/stage3" --out "$out" --wall-seconds "$trained" \
   --command "bash launch/pretrain_refiner.sh $workdir $*"
