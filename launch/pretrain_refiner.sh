@@ -5,15 +5,17 @@
 #   2. stage 1, configs/refiner_pretrain.py: the paper's refiner, 5000 steps from random weights;
 #   3. drjax prepare: 2400 scenes of the same seed (the first 1200 are stage 1's);
 #   4. stage 2, configs/refiner_pretrain_finetune.py: 4000 steps from stage 1's weights;
-#   5. stage 3, the same config: 3000 steps at peak 2.5e-4 from stage 2's weights on 2400 scenes
-#      of the same seed through the backbone as it ships now;
-#   6. drjax refiner package: the weights with their manifest.
-# The shipped refiner's stages 1-2 saw the backbone's earlier (stage-2) weights, the ones in git
-# before the in-view channels; this script runs all three on the backbone installed beside it.
+#   5. stage 3, the same config: 3000 steps at peak 2.5e-4 from stage 2's weights;
+#   6. stage 4, the same config: 1200 steps at peak 2.5e-4 from stage 3's weights;
+#   7. drjax refiner package: the weights with their manifest.
+# The shipped refiner's stages saw three backbones in turn: stages 1-2 the backbone's stage-2
+# weights, stage 3 its stage-5 weights, stage 4 its stage-6 weights (the shipped ones; the
+# earlier ones are in git history). This script runs all four on the backbone installed beside
+# it, so stages 3 and 4 reuse stage 2's data set (the same scenes through the same backbone).
 # Interrupted? Run the same command again: the data sets are reused and each stage resumes from
 # its latest checkpoint (every 250 steps); a finished stage is skipped.
 #
-#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 3)
+#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 4)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 workdir="${1:-runs/refiner_pretrain}"
@@ -32,10 +34,12 @@ drjax train --config configs/refiner_pretrain.py --workdir "$workdir/train" \
 prepare "$workdir/data2" 2400
 drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage2" \
   --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/train"
-prepare "$workdir/data3" 2400
 drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage3" \
-  --config.data.dir="$workdir/data3" --config.train.init_from="$workdir/stage2" \
-  --config.train.steps=3000 --config.train.learning_rate=2.5e-4 "$@"
+  --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage2" \
+  --config.train.steps=3000 --config.train.learning_rate=2.5e-4
+drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage4" \
+  --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage3" \
+  --config.train.steps=1200 --config.train.learning_rate=2.5e-4 "$@"
 trained=$(( $(date +%s) - started ))
-drjax refiner package --workdir "$workdir/stage3" --out "$out" --wall-seconds "$trained" \
+drjax refiner package --workdir "$workdir/stage4" --out "$out" --wall-seconds "$trained" \
   --command "bash launch/pretrain_refiner.sh $workdir $*"
