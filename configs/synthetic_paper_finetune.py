@@ -15,10 +15,11 @@ refiner (the shipped one then), depth error 3.841 / 3.671 m (backbone) -> 2.742 
 shipped; fine-tuned at a peak rate of 1e-4:
 2.762 / 2.616 m; at 3e-5: 2.747 / 2.605 m, the lower on both worlds. (With the first stage
 alone, on seed 3: 3e-4 2.869 m, worse than not fine-tuning, 2.841 m; 1e-4 2.840 m; 3e-5
-2.842 m.) With the pair shipped now (stage-5 backbone, three-stage refiner; the worlds' pairs
+2.842 m.) With the stage-5 pair (stage-5 backbone, three-stage refiner; the worlds' pairs
 through that backbone) 715 steps at 3e-5 give 2.611 -> 2.651 m (seed 3) and 2.274 -> 2.244 m
 (seed 4), a wash; no other rate was tried. On the demo's split, measured after the fact, the
-same steps moved the refiner 2.555 -> 2.619 m (+2.5 %).
+same steps moved that refiner 2.555 -> 2.619 m (+2.5 %); with the stage-6 pair shipped now,
+665 steps moved it 2.406 -> 2.411 m (+0.2 %).
 `drjax demo --from-scratch` trains configs/synthetic_paper.py from random weights.
 """
 
