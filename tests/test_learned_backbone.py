@@ -577,6 +577,10 @@ def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_
     assert chain["init_from"]["workdir"] == str(tmp_path / "stage2")
     assert chain["init_from"]["init_from"]["made_by"] == "bash launch/train_backbone.sh X"
     assert chain["data"] == saved["data"]["dir"] and chain["data_seed"] == saved["seed"]
+    saved["train"].update(init_from=str(tmp_path / "stage3"))  # stage2 <- stage3 <- stage2
+    (tmp_path / "stage2" / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(CheckpointError, match="runs in a loop"):
+        _previous_stage(str(tmp_path / "stage3"))
     # The CLI: a run from random init records no previous stage.
     assert cli.main(["backbone", "package", "--workdir", str(trained[0]), "--out",
                      str(tmp_path / "packed"), "--wall-seconds", "12"]) == 0
