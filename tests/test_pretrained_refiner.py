@@ -85,6 +85,30 @@ def test_a_packaged_fine_tuned_run_records_the_stage_it_started_from(weights, tm
     assert from_run["total_steps"] == 8
     first = json.loads((out / "manifest.json").read_text())
     assert "init_from" not in first and pretrained.training_steps(first) == 6
+    # A run from a run from a run: every stage stays on record, back to random init.
+    _train(tmp_path / "stage3", f"--config.train.init_from={tmp_path / 'from_run'}",
+           "--config.train.steps=3")
+    assert cli.main(["refiner", "package", "--workdir", str(tmp_path / "stage3"),
+                     "--out", str(tmp_path / "stage3_weights")]) == 0
+    stage3 = json.loads((tmp_path / "stage3_weights" / "manifest.json").read_text())
+    assert stage3["init_from"]["from"] == str(tmp_path / "from_run")
+    assert stage3["init_from"]["init_from"]["from"] == str(run)
+    assert "init_from" not in stage3["init_from"]["init_from"]
+    assert stage3["init_from"]["total_steps"] == 8
+    assert stage3["total_steps"] == 3 + 2 + 6 == pretrained.training_steps(stage3)
+
+
+def test_packaging_a_loop_of_fine_tuned_runs_names_the_run(weights, tmp_path):
+    from drjax.commands.refiner import _init_from_record
+
+    run, _ = weights
+    saved = json.loads((run / "config.json").read_text())
+    for name, parent in (("a", tmp_path / "b"), ("b", tmp_path / "a")):  # a <- b <- a
+        (tmp_path / name).mkdir()
+        saved["train"]["init_from"] = str(parent)
+        (tmp_path / name / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(CheckpointError, match=r"/b: config.train.init_from runs in a loop"):
+        _init_from_record(str(tmp_path / "b"))
 
 
 def test_weights_of_another_model_are_refused_naming_the_keys(weights, tmp_path):

@@ -159,38 +159,33 @@ def _read_json(path, flag):
         raise InputError(f"{flag}: not a readable JSON file ({error})", path) from None
 
 
-def _previous_stage(init_from, _seen=()) -> dict | None:
+def _previous_stage(init_from) -> dict | None:
     """What the run being packaged started from (config.train.init_from): for weights
     ("shipped" or a weights folder) their manifest's provenance, for a training workdir its
     config's steps and data and, in turn, what that run started from; None for a run from
     random init. "total_steps" counts every stage back to random init."""
-    if not init_from:
-        return None
-    from drjax import checkpoints
+    from drjax import checkpoints, lineage
     from drjax.backbones import learned
     from drjax.tasks.backbone import SHIPPED
 
-    folder = learned.WEIGHTS_DIR if str(init_from) == SHIPPED else pathlib.Path(init_from)
-    if (folder / learned.MANIFEST_NAME).is_file():
+    def weights_stage(init_from):
+        folder = learned.WEIGHTS_DIR if init_from == SHIPPED else pathlib.Path(init_from)
+        if not (folder / learned.MANIFEST_NAME).is_file():
+            return None
         manifest = learned._read_manifest(folder)
         keys = ("made_by", "steps", "total_steps", "train_wall_seconds", "data", "data_seed",
                 "heldout", "machine", "init_from")
-        return {"weights": str(init_from), **{k: manifest[k] for k in keys if k in manifest},
+        return {"weights": init_from, **{k: manifest[k] for k in keys if k in manifest},
                 "total_steps": manifest.get("total_steps") or manifest.get("steps")}
-    if str(init_from) in _seen:
-        from drjax.errors import CheckpointError
 
-        raise CheckpointError(f"{init_from}: config.train.init_from runs in a loop (a run "
-                              "starts from one that started from it)")
-    config = checkpoints.read_config(init_from)
-    stage = {"workdir": str(init_from), "steps": int(config.train.steps),
-             "data": config.data.dir or config.data.auto_prepare.to_dict(),
-             "data_seed": int(config.seed)}
-    previous = _previous_stage(config.train.get("init_from"), (*_seen, str(init_from)))
-    if previous:
-        stage["init_from"] = previous
-    stage["total_steps"] = stage["steps"] + int((previous or {}).get("total_steps") or 0)
-    return stage
+    def workdir_stage(workdir):
+        config = checkpoints.read_config(workdir)
+        stage = {"workdir": workdir, "steps": int(config.train.steps),
+                 "data": config.data.dir or config.data.auto_prepare.to_dict(),
+                 "data_seed": int(config.seed)}
+        return stage, config.train.get("init_from")
+
+    return lineage.follow(init_from, weights_stage, workdir_stage)
 
 
 def run(args) -> int:

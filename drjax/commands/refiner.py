@@ -46,21 +46,28 @@ def run_package(args) -> pathlib.Path:
 
 def _init_from_record(init_from: str) -> dict:
     """What a fine-tuned run started from: the manifest of a weights folder (so the stages
-    that made shipped weights stay on record), or a training workdir's config and scores."""
-    from drjax import checkpoints
+    that made shipped weights stay on record), or a training workdir's config and scores and,
+    in turn, what that run started from. "total_steps" counts every stage."""
+    from drjax import checkpoints, lineage
     from drjax.models import pretrained
 
-    folder = pretrained.resolve(init_from)
-    if folder is not None:
+    def weights_stage(init_from):
+        folder = pretrained.resolve(init_from)
+        if folder is None:
+            return None
         manifest = pretrained.read_manifest(folder)
         return {"from": init_from, **manifest,
                 "total_steps": manifest.get("total_steps") or manifest.get("steps")}
-    final = pathlib.Path(init_from) / "final_metrics.json"
-    saved = checkpoints.read_config(init_from)
-    steps = checkpoints.latest_step(init_from)
-    return {"from": init_from, "config": saved.to_dict(), "steps": steps, "total_steps": steps,
-            "planned_steps": int(saved.train.steps),
-            "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None}
+
+    def workdir_stage(workdir):
+        final = pathlib.Path(workdir) / "final_metrics.json"
+        saved = checkpoints.read_config(workdir)
+        stage = {"from": workdir, "config": saved.to_dict(),
+                 "steps": checkpoints.latest_step(workdir), "planned_steps": int(saved.train.steps),
+                 "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None}
+        return stage, saved.train.get("init_from")
+
+    return lineage.follow(init_from, weights_stage, workdir_stage)
 
 
 def run(args) -> int:
