@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Reproduces the learned-backbone weights drjax ships (drjax/backbones/weights/) from nothing,
-# in six stages (none on the demo's scenes, seed 0):
+# in seven stages (none on the demo's scenes, seed 0):
 #   1. configs/backbone_synthetic.py: DrStereo from random init, 9000 steps on 1000 pairs;
 #   2. configs/backbone_synthetic_finetune.py: from stage 1's weights, 6000 steps on 2000 pairs;
 #   3. the same config on 4000 pairs, 2000 steps at peak 2.5e-4;
 #   4. stage 3 grown with in-view channels (configs/backbone_synthetic_inview.py), 1500 steps at
 #      2.5e-4 on stage 3's pairs;
 #   5. configs/backbone_synthetic_inview.py: 6000 steps at 5e-4 on the same pairs (seed 1);
-#   6. configs/backbone_synthetic_fresh_scenes.py: 7000 steps at 3e-4 on 8000 new pairs of seed 5.
+#   6. configs/backbone_synthetic_fresh_scenes.py: 7000 steps at 3e-4 on 8000 new pairs of seed 5;
+#   7. configs/backbone_synthetic_fresh_scenes_2.py: 7000 steps at 2e-4 on 8000 new pairs of seed 6.
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Interrupted? Run the same command again: each stage resumes from its latest
@@ -31,17 +32,23 @@ drjax train --config configs/backbone_synthetic_inview.py --workdir "$workdir/st
   --config.train.steps=1500 --config.train.learning_rate=2.5e-4 --config.train.warmup_steps=50
 drjax train --config configs/backbone_synthetic_inview.py --workdir "$workdir/stage5" \
   --config.train.init_from="$workdir/stage4" --config.data.dir="$workdir/stage3/data"
-if [ ! -f "$workdir/stage6-data/dataset_info.json" ]; then
-  drjax prepare --source synthetic --backbone sgbm --data-dir "$workdir/stage6-data" \
-    --num-examples 8000 --height 192 --width 384 --seed 5 --test-fraction 0.02 --overwrite
-fi
+fresh_scenes() {  # DATA_DIR SEED
+  if [ ! -f "$1/dataset_info.json" ]; then
+    drjax prepare --source synthetic --backbone sgbm --data-dir "$1" \
+      --num-examples 8000 --height 192 --width 384 --seed "$2" --test-fraction 0.02 --overwrite
+  fi
+}
+fresh_scenes "$workdir/stage6-data" 5
 drjax train --config configs/backbone_synthetic_fresh_scenes.py --workdir "$workdir/stage6" \
-  --config.train.init_from="$workdir/stage5" --config.data.dir="$workdir/stage6-data" "$@"
+  --config.train.init_from="$workdir/stage5" --config.data.dir="$workdir/stage6-data"
+fresh_scenes "$workdir/stage7-data" 6
+drjax train --config configs/backbone_synthetic_fresh_scenes_2.py --workdir "$workdir/stage7" \
+  --config.train.init_from="$workdir/stage6" --config.data.dir="$workdir/stage7-data" "$@"
 trained=$(( $(date +%s) - started ))
 middlebury=()
 if [ -d ../shared/data/middlebury-v2 ]; then middlebury=(--middlebury ../shared/data/middlebury-v2); fi
-drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage6" \
+drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage7" \
   "${middlebury[@]}"
-drjax backbone package --workdir "$workdir/stage6" --out "$out" \
+drjax backbone package --workdir "$workdir/stage7" --out "$out" \
   --evaluation "$workdir/evaluation/backbone_eval.json" --wall-seconds "$trained" \
   --command "bash launch/train_backbone.sh $workdir $*"
