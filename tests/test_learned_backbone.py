@@ -536,7 +536,7 @@ def test_shipped_weights_load_and_their_manifest_says_how_they_were_made():
 
 def test_the_last_stage_config_trains_the_shipped_architecture():
     manifest = json.loads((learned.WEIGHTS_DIR / learned.MANIFEST_NAME).read_text())
-    last_stage = load_config(CONFIGS / "backbone_synthetic_fresh_scenes_2.py")
+    last_stage = load_config(CONFIGS / "backbone_synthetic_fresh_scenes_3.py")
     assert last_stage.task == "backbone" and last_stage.model.in_view_channels
     assert manifest["model"] == json.loads(json.dumps(last_stage.model.to_dict()))
     assert manifest["steps"] == last_stage.train.steps
@@ -545,7 +545,7 @@ def test_the_last_stage_config_trains_the_shipped_architecture():
     while chain.get("init_from"):
         chain, stages = chain["init_from"], stages + 1
         assert chain.get("data_seed", 1) != 0  # no stage saw the demo's scenes
-    assert stages >= 6  # launch/train_backbone.sh's seven stages, the grown weights between
+    assert stages >= 7  # launch/train_backbone.sh's eight stages, the grown weights between
 
 
 def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_path):
