@@ -2,9 +2,9 @@
 
 At the end of stage 5 (configs/backbone_synthetic_inview.py) the training EPE on augmented
 crops averaged 1.31 px over its last 1000 steps and its held-out EPE was 1.61 px, after 6000
-steps of batch 4 had gone six times over the same 4000 pairs. This stage renders 8000 new pairs of another seed (5; the demo's scenes are seed 0,
-the validation worlds 3 and 4) and runs one more cosine cycle at a lower peak (3e-4), so the
-network sees each pair about 3.5 times.
+steps of batch 4 had gone six times over the same 4000 pairs. This stage renders 8000 new pairs
+of another seed (5; the demo's scenes are seed 0, the validation worlds 3 and 4) and runs one
+more cosine cycle at a lower peak (3e-4), so the network sees each pair about 3.5 times.
 
 The data set is prepared apart (launch/train_backbone.sh), with 2 % held out rather than 20 %:
     drjax prepare --source synthetic --backbone sgbm --data-dir DATA --num-examples 8000 \

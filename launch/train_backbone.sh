@@ -9,7 +9,8 @@
 #   5. configs/backbone_synthetic_inview.py: 6000 steps at 5e-4 on the same pairs (seed 1);
 #   6. configs/backbone_synthetic_fresh_scenes.py: 7000 steps at 3e-4 on 8000 new pairs of seed 5;
 #   7. configs/backbone_synthetic_fresh_scenes_2.py: 7000 steps at 2e-4 on 8000 new pairs of seed 6;
-#   8. configs/backbone_synthetic_fresh_scenes_3.py: 4000 steps at 1.5e-4 on 8000 new pairs of seed 7.
+#   8. configs/backbone_synthetic_fresh_scenes_3.py: 4000 steps at 1.5e-4 on 8000 new pairs of
+#      seed 7.
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Interrupted? Run the same command again: each stage resumes from its latest
@@ -21,6 +22,12 @@ cd "$(dirname "$0")/.."
 workdir="${1:-runs/backbone_synthetic}"
 shift || true
 out="${DRJAX_WEIGHTS_OUT:-drjax/backbones/weights}"
+fresh_scenes() {  # DATA_DIR SEED: 8000 new pairs, 2 % held out, rendered once
+  if [ ! -f "$1/dataset_info.json" ]; then
+    drjax prepare --source synthetic --backbone sgbm --data-dir "$1" \
+      --num-examples 8000 --height 192 --width 384 --seed "$2" --test-fraction 0.02 --overwrite
+  fi
+}
 started=$(date +%s)
 drjax train --config configs/backbone_synthetic.py --workdir "$workdir/stage1"
 drjax train --config configs/backbone_synthetic_finetune.py --workdir "$workdir/stage2" \
@@ -33,12 +40,6 @@ drjax train --config configs/backbone_synthetic_inview.py --workdir "$workdir/st
   --config.train.steps=1500 --config.train.learning_rate=2.5e-4 --config.train.warmup_steps=50
 drjax train --config configs/backbone_synthetic_inview.py --workdir "$workdir/stage5" \
   --config.train.init_from="$workdir/stage4" --config.data.dir="$workdir/stage3/data"
-fresh_scenes() {  # DATA_DIR SEED
-  if [ ! -f "$1/dataset_info.json" ]; then
-    drjax prepare --source synthetic --backbone sgbm --data-dir "$1" \
-      --num-examples 8000 --height 192 --width 384 --seed "$2" --test-fraction 0.02 --overwrite
-  fi
-}
 fresh_scenes "$workdir/stage6-data" 5
 drjax train --config configs/backbone_synthetic_fresh_scenes.py --workdir "$workdir/stage6" \
   --config.train.init_from="$workdir/stage5" --config.data.dir="$workdir/stage6-data"
