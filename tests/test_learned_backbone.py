@@ -606,3 +606,56 @@ def test_weights_without_in_view_channels_grow_into_a_model_with_them(tmp_path):
     folder = write_tiny_weights(tmp_path / "grown", model=wanted)
     with pytest.raises(CheckpointError, match="model.in_view_channels"):
         backbone_task.pretrained_params(str(folder), TINY_MODEL)
+
+
+def test_weights_without_the_context_refinement_grow_into_a_model_with_it(tmp_path):
+    from _tiny_backbone import TINY_MODEL, write_tiny_weights
+
+    folder = write_tiny_weights(tmp_path / "plain")
+    plain_model, plain_params, _ = learned.load(str(folder))
+    wanted = {**TINY_MODEL, "context_refine": True, "context_widths": [4, 4, 8, 8]}
+    grown = backbone_task.pretrained_params(str(folder), wanted)
+    assert set(grown) - set(plain_params) == {"context"}
+    model = backbone_task.build_model(wanted)
+    rng = np.random.default_rng(1)
+    left, right = (jnp.asarray(rng.uniform(size=(1, 40, 72, 3)), jnp.float32) for _ in range(2))
+    grown_disparity = model.apply({"params": grown}, left, right)["disparity"]
+    assert grown_disparity.shape == (1, 40, 72)
+    # Its output layer starts at zero: the grown network computes the old one's disparity.
+    np.testing.assert_allclose(grown_disparity,
+                               plain_model.apply({"params": plain_params}, left, right)["disparity"],
+                               atol=1e-4)
+    # Once trained (any non-zero output layer) it changes the disparity.
+    nudged = jax.tree.map(lambda v: v, grown)
+    nudged["context"]["Conv_0"]["bias"] = np.full((1,), 0.5, np.float32)
+    moved = model.apply({"params": nudged}, left, right)["disparity"] - grown_disparity
+    assert float(jnp.abs(moved).mean()) > 0.5
+    # Dropping it, or reshaping a context module the weights already have, is refused.
+    folder = write_tiny_weights(tmp_path / "context", model=wanted)
+    with pytest.raises(CheckpointError, match="model.context_refine"):
+        backbone_task.pretrained_params(str(folder), TINY_MODEL)
+    with pytest.raises(CheckpointError, match="model.context_widths"):
+        backbone_task.pretrained_params(str(folder), {**wanted, "context_widths": [4, 4, 4, 4]})
+    with pytest.raises(ConfigError, match="context_widths needs 4 positive"):
+        backbone_task.build_model({**wanted, "context_widths": [4, 4]})
+
+
+def test_a_training_workdir_grows_into_a_larger_model_as_the_launch_script_asks(trained):
+    # launch/train_backbone.sh grows stage 3's workdir into the in-view model, and stage 8's
+    # into the context-refined one: config.train.init_from naming a workdir, not weights.
+    workdir, _ = trained
+    old_model, old_params, old_config = checkpoints.load_for_inference(workdir)
+    wanted = {**old_config.model.to_dict(), "in_view_channels": True, "context_refine": True,
+              "context_widths": (4, 4, 8, 8)}
+    grown = backbone_task.pretrained_params(str(workdir), wanted)
+    rng = np.random.default_rng(2)
+    left, right = (jnp.asarray(rng.uniform(size=(1, 32, 64, 3)), jnp.float32) for _ in range(2))
+    np.testing.assert_allclose(
+        backbone_task.build_model(wanted).apply({"params": grown}, left, right)["disparity"],
+        old_model.apply({"params": old_params}, left, right)["disparity"], atol=1e-4)
+    # The same model: the trainer restores it itself; a smaller one: refused, naming the key.
+    assert backbone_task.pretrained_params(str(workdir), old_config.model) is None
+    with pytest.raises(CheckpointError, match=r"checkpoint of another model \(differing "
+                                              r"model.refine_width"):
+        backbone_task.pretrained_params(str(workdir), {**old_config.model.to_dict(),
+                                                       "refine_width": 2})

@@ -14,6 +14,12 @@ Why this architecture (the fast end of the field, measured for XLA's CPU backend
   bilinear upsampling does.
 - A light residual refinement at 1/2 resolution guided by the left image (StereoNet's
   edge-aware refinement) sharpens depth discontinuities, where learned backbones err most.
+- Optionally a context refinement after it (`context_refine`): a small U-Net at 1/2 down to
+  1/16 that sees the disparity, the left image and features, how well the right image warped
+  by that disparity matches the left one, and how far each pixel's match lies inside the right
+  image. Pixels whose match is out of view or occluded cannot be matched, only guessed from
+  their surroundings, and the dilated refinement sees too little of them (about 60 px) to
+  guess from; the U-Net sees about 200 px.
 
 Inputs are rectified pairs of any size: the network pads to a multiple of 32 inside and crops
 its output back. Disparity is in pixels of the input, left view, >= 0.
@@ -26,6 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from drjax.models.layers import Upsample2x
+from drjax.warp import warp_right_to_left
 
 # Input sizes are padded to a multiple of this (the hourglass reaches 1/32 of the input).
 SIZE_MULTIPLE = 32
@@ -152,6 +159,48 @@ def convex_upsample(disparity: jax.Array, mask_logits: jax.Array, factor: int) -
     return jnp.transpose(fine, (0, 1, 3, 2, 4)).reshape(batch, height * factor, width * factor)
 
 
+def _half(x: jax.Array) -> jax.Array:
+    """2x2 mean pooling of (B, H, W, ...) maps, H and W even."""
+    batch, height, width = x.shape[:3]
+    return x.reshape(batch, height // 2, 2, width // 2, 2, *x.shape[3:]).mean(axis=(2, 4))
+
+
+class ContextRefinement(nn.Module):
+    """A residual disparity (B, H, W) px from what the matching could not settle.
+
+    Inputs at 1/2 resolution: the disparity, the left image and its 1/2 features, the absolute
+    difference of the left image and the right image warped by the disparity (large where the
+    match is wrong or occluded), and the signed distance (x - d) of each match from the right
+    image's left edge (negative: out of view). A U-Net of `widths` from 1/2 to 1/16 turns them
+    into a residual whose last layer starts at zero, so weights trained without this module
+    start from exactly their own output.
+    """
+
+    widths: tuple[int, int, int, int] = (16, 24, 32, 48)
+
+    @nn.compact
+    def __call__(self, disparity, left, right, left_half):
+        batch, height, width = disparity.shape
+        guide = jax.lax.stop_gradient(disparity)  # an input here, not a path for its gradient
+        warped, _ = warp_right_to_left(right, guide)
+        columns = jnp.arange(width, dtype=guide.dtype)
+        margin = jnp.clip((columns - guide) / 64.0, -2.0, 2.0)
+        full = jnp.concatenate([jnp.abs(left - warped), margin[..., None]], axis=-1)
+        x = jnp.concatenate([_half(guide)[..., None] / 64.0, _half(left) - 0.5, _half(full), left_half],
+                            axis=-1)
+        w0, w1, w2, w3 = self.widths
+        level0 = ResBlock(w0)(ConvBN(w0)(x))
+        level1 = ResBlock(w1)(ResBlock(w1, stride=2)(level0))
+        level2 = ResBlock(w2)(ResBlock(w2, stride=2)(level1))
+        level3 = ResBlock(w3)(ResBlock(w3, stride=2)(level2))
+        up2 = ResBlock(w2)(nn.relu(Upsample2x(w2)(level3)) + level2)
+        up1 = ResBlock(w1)(nn.relu(Upsample2x(w1)(up2)) + level1)
+        up0 = ResBlock(w0)(nn.relu(Upsample2x(w0)(up1)) + level0)
+        residual = nn.Conv(1, (3, 3), padding="SAME", kernel_init=nn.initializers.zeros)(up0)
+        residual = jax.image.resize(residual[..., 0], (batch, height, width), "linear")
+        return 2.0 * residual
+
+
 class DrStereo(nn.Module):
     """Rectified pair -> left-view disparity (px).
 
@@ -164,6 +213,8 @@ class DrStereo(nn.Module):
       in_view_channels: give the aggregation one more channel per disparity bin, 1 where that
         bin's match lies inside the right image: zero-padded correlation alone does not tell
         an unmatchable bin from a poor match, and out-of-view pixels are where it errs most.
+      context_refine: add the ContextRefinement U-Net after the edge-aware refinement.
+      context_widths: channels of its levels at 1/2, 1/4, 1/8 and 1/16.
     """
 
     max_disparity: int = 192
@@ -172,6 +223,8 @@ class DrStereo(nn.Module):
     refine: bool = True
     refine_width: int = 16
     in_view_channels: bool = False
+    context_refine: bool = False
+    context_widths: tuple[int, int, int, int] = (16, 24, 32, 48)
 
     @nn.compact
     def __call__(self, left: jax.Array, right: jax.Array) -> dict[str, jax.Array]:
@@ -227,6 +280,9 @@ class DrStereo(nn.Module):
 
         if self.refine:
             disparity = disparity + self._refinement(disparity, left_p, left_half)
+        if self.context_refine:
+            disparity = disparity + ContextRefinement(self.context_widths, name="context")(
+                disparity, left_p, right_p, left_half)
         disparity = jnp.maximum(disparity, 0.0)
         return {
             "disparity": disparity[:, :height, :width],
@@ -238,8 +294,8 @@ class DrStereo(nn.Module):
     def _refinement(self, disparity, left, left_half):
         """A residual (B, H, W) in pixels from the disparity and the left image at 1/2."""
         batch, height, width = disparity.shape
-        half = disparity.reshape(batch, height // 2, 2, width // 2, 2).mean(axis=(2, 4)) / 2
-        image = left.reshape(batch, height // 2, 2, width // 2, 2, 3).mean(axis=(2, 4))
+        half = _half(disparity) / 2
+        image = _half(left)
         x = jnp.concatenate([half[..., None] / 32.0, image - 0.5, left_half], axis=-1)
         x = ConvBN(self.refine_width)(x)
         for dilation in (1, 2, 4, 1):

@@ -22,7 +22,7 @@ from drjax.errors import CheckpointError, ConfigError
 
 NAME = "backbone"
 MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width",
-              "in_view_channels")
+              "in_view_channels", "context_refine", "context_widths")
 BATCH_KEYS = ("left", "right", "disparity_gt", "depth_gt", "valid", "focal", "baseline", "doffs")
 # A shard's own backbone disparity, scored beside the network when present.
 REFERENCE_KEY = "disparity_backbone"
@@ -54,10 +54,15 @@ def build_model(model_config):
     refine_width = int(values.get("refine_width", DrStereo.refine_width))
     if refine_width <= 0:
         raise ConfigError(f"config.model.refine_width must be > 0, got {refine_width}")
+    context = tuple(int(v) for v in values.get("context_widths", DrStereo.context_widths))
+    if len(context) != 4 or min(context) <= 0:
+        raise ConfigError(f"config.model.context_widths needs 4 positive widths, got {context}")
     return DrStereo(max_disparity=int(max_disparity), feature_widths=features,
                     hourglass_widths=hourglass, refine=bool(values.get("refine", True)),
                     refine_width=refine_width,
-                    in_view_channels=bool(values.get("in_view_channels", False)))
+                    in_view_channels=bool(values.get("in_view_channels", False)),
+                    context_refine=bool(values.get("context_refine", False)),
+                    context_widths=context)
 
 
 def model_defaults() -> dict:
@@ -204,43 +209,67 @@ SHIPPED = "shipped"  # config.train.init_from naming the weights shipped with dr
 
 def pretrained_params(init_from, model_config):
     """The params to fine-tune from when config.train.init_from names backbone weights ("shipped"
-    or a weights folder with manifest.json), from drjax.backbones.learned.load; None when it
-    names anything else (a training workdir, restored by the trainer as for every task).
+    or a weights folder with manifest.json), from drjax.backbones.learned.load, or a training
+    workdir of a smaller DrStereo that grows into `model_config` (GROWABLE); None when it names
+    anything else (a workdir of the same model, restored by the trainer as for every task).
 
     CheckpointError naming both model configs when the weights are of another DrStereo than
     `model_config` (config.model) describes.
     """
+    from drjax import checkpoints, tasks
     from drjax.backbones import learned
 
     shipped = str(init_from) == SHIPPED
-    if not shipped and not (pathlib.Path(init_from) / learned.MANIFEST_NAME).is_file():
-        return None
-    _, params, manifest = learned.load(None if shipped else init_from)
-    saved, wanted = _normalised_model(manifest["model"]), _normalised_model(model_config)
-    if saved != wanted and {**saved, **GROWABLE} == wanted:
-        return grow_params(params, build_model(model_config))
-    if saved != wanted:
-        keys = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
+    folder = pathlib.Path(str(init_from))
+    if shipped or (folder / learned.MANIFEST_NAME).is_file():
+        _, params, manifest = learned.load(None if shipped else init_from)
+        saved_model = manifest["model"]
         where = learned.WEIGHTS_DIR if shipped else init_from
+        what = "weights"
+    elif (folder / checkpoints.CONFIG_NAME).is_file():
+        saved_config = checkpoints.read_config(folder)
+        if tasks.task_name(saved_config) != NAME:
+            return None  # the trainer names the task mismatch
+        saved_model, params, where, what = saved_config.model, None, init_from, "checkpoint"
+    else:
+        return None
+    saved, wanted = _normalised_model(saved_model), _normalised_model(model_config)
+    keys = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
+    if keys and all(_grows(k, saved, wanted) for k in keys):
+        if params is None:
+            params, _ = checkpoints.restore_params(folder)
+        return grow_params(params, build_model(model_config))
+    if keys:
         raise CheckpointError(
-            f"{where}: config.train.init_from holds weights of another model (differing "
-            f"{', '.join(f'model.{k}' for k in keys)}): the weights' model {saved} vs "
+            f"{where}: config.train.init_from holds a {what} of another model (differing "
+            f"{', '.join(f'model.{k}' for k in keys)}): the {what}'s model {saved} vs "
             f"config.model {wanted}")
     return params
 
 
-# Model keys whose value here adds inputs that weights trained without them can start from:
-# the new kernel inputs start at zero, so the grown network computes the old one's function.
-GROWABLE = {"in_view_channels": True}
+# Model keys whose value here adds to a network that weights trained without it can start from,
+# computing exactly the old network's function: new kernel inputs start at zero
+# (in_view_channels), a new module's output layer starts at zero (context_refine). Keys that
+# only shape such an addition (context_widths) may differ when the addition is being made.
+GROWABLE = {"in_view_channels": True, "context_refine": True}
+SHAPES_AN_ADDITION = {"context_widths": "context_refine"}
 
 
-def grow_params(params, model):
-    """`params` of a DrStereo without the GROWABLE additions, zero-extended to `model`'s shapes.
+def _grows(key, saved, wanted) -> bool:
+    if key in GROWABLE:
+        return wanted[key] == GROWABLE[key]
+    added = SHAPES_AN_ADDITION.get(key)
+    return added is not None and not saved[added] and wanted[added]
+
+
+def grow_params(params, model, seed: int = 0):
+    """`params` of a DrStereo without the GROWABLE additions, grown to `model`'s parameters.
 
     A parameter whose shape grew (only input axes do: extra channels appended last) keeps its
-    values in the leading slice and zeros elsewhere; every other parameter is copied.
+    values in the leading slice and zeros elsewhere; a module the old network lacks gets its
+    fresh initialisation (PRNG `seed`); every other parameter is copied.
     """
-    from drjax.backbones import learned
+    import flax
 
     def grow(old, new):
         old = np.asarray(old)
@@ -252,7 +281,16 @@ def grow_params(params, model):
         grown[tuple(slice(0, size) for size in old.shape)] = old
         return grown
 
-    return jax.tree.map(grow, params, learned.parameter_template(model))
+    size = (1, 64, 64, 3)
+    fresh = model.init(jax.random.key(seed), jnp.zeros(size), jnp.zeros(size))["params"]
+    old = flax.traverse_util.flatten_dict(flax.core.unfreeze(params))
+    new = flax.traverse_util.flatten_dict(flax.core.unfreeze(fresh))
+    missing = sorted(set(old) - set(new))
+    if missing:
+        raise CheckpointError(f"cannot grow: the new model lacks parameters {missing[:3]}")
+    grown = {path: grow(old[path], np.asarray(value)) if path in old else np.asarray(value)
+             for path, value in new.items()}
+    return flax.traverse_util.unflatten_dict(grown)
 
 
 def _normalised_model(values) -> dict:
