@@ -18,8 +18,8 @@ Why this architecture (the fast end of the field, measured for XLA's CPU backend
   1/16 that sees the disparity, the left image and features, how well the right image warped
   by that disparity matches the left one, and how far each pixel's match lies inside the right
   image. Pixels whose match is out of view or occluded cannot be matched, only guessed from
-  their surroundings, and the dilated refinement sees too little of them (about 60 px) to
-  guess from; the U-Net sees about 200 px.
+  their surroundings, and the dilated refinement sees too little around them to guess from
+  (its receptive field spans about 40 px; the U-Net's about 250 px).
 
 Inputs are rectified pairs of any size: the network pads to a multiple of 32 inside and crops
 its output back. Disparity is in pixels of the input, left view, >= 0.
@@ -159,6 +159,21 @@ def convex_upsample(disparity: jax.Array, mask_logits: jax.Array, factor: int) -
     return jnp.transpose(fine, (0, 1, 3, 2, 4)).reshape(batch, height * factor, width * factor)
 
 
+def hourglass(level0: jax.Array, widths) -> jax.Array:
+    """Encoder-decoder from (B, h, w, widths[0]) down to 1/8 of it and back, skips added.
+
+    A plain function, not a module: the blocks it makes belong to the calling module, named in
+    the order made, so weights saved before it was factored out still load.
+    """
+    w0, w1, w2, w3 = widths
+    level1 = ResBlock(w1)(ResBlock(w1, stride=2)(level0))
+    level2 = ResBlock(w2)(ResBlock(w2, stride=2)(level1))
+    level3 = ResBlock(w3)(ResBlock(w3, stride=2)(level2))
+    up2 = ResBlock(w2)(nn.relu(Upsample2x(w2)(level3)) + level2)
+    up1 = ResBlock(w1)(nn.relu(Upsample2x(w1)(up2)) + level1)
+    return ResBlock(w0)(nn.relu(Upsample2x(w0)(up1)) + level0)
+
+
 def _half(x: jax.Array) -> jax.Array:
     """2x2 mean pooling of (B, H, W, ...) maps, H and W even."""
     batch, height, width = x.shape[:3]
@@ -186,16 +201,10 @@ class ContextRefinement(nn.Module):
         columns = jnp.arange(width, dtype=guide.dtype)
         margin = jnp.clip((columns - guide) / 64.0, -2.0, 2.0)
         full = jnp.concatenate([jnp.abs(left - warped), margin[..., None]], axis=-1)
-        x = jnp.concatenate([_half(guide)[..., None] / 64.0, _half(left) - 0.5, _half(full), left_half],
-                            axis=-1)
-        w0, w1, w2, w3 = self.widths
-        level0 = ResBlock(w0)(ConvBN(w0)(x))
-        level1 = ResBlock(w1)(ResBlock(w1, stride=2)(level0))
-        level2 = ResBlock(w2)(ResBlock(w2, stride=2)(level1))
-        level3 = ResBlock(w3)(ResBlock(w3, stride=2)(level2))
-        up2 = ResBlock(w2)(nn.relu(Upsample2x(w2)(level3)) + level2)
-        up1 = ResBlock(w1)(nn.relu(Upsample2x(w1)(up2)) + level1)
-        up0 = ResBlock(w0)(nn.relu(Upsample2x(w0)(up1)) + level0)
+        x = jnp.concatenate([_half(guide)[..., None] / 64.0, _half(left) - 0.5, _half(full),
+                             left_half], axis=-1)
+        level0 = ResBlock(self.widths[0])(ConvBN(self.widths[0])(x))
+        up0 = hourglass(level0, self.widths)
         residual = nn.Conv(1, (3, 3), padding="SAME", kernel_init=nn.initializers.zeros)(up0)
         residual = jax.image.resize(residual[..., 0], (batch, height, width), "linear")
         return 2.0 * residual
@@ -258,18 +267,13 @@ class DrStereo(nn.Module):
         bins = self.max_disparity // DOWNSAMPLE
         correlation = correlation_volume(matching[:batch], matching[batch:], bins)
 
-        w0, w1, w2, w3 = self.hourglass_widths
+        w0 = self.hourglass_widths[0]
         context = ConvBN(w0 // 2, kernel=1)(left_quarter)
         inputs = [correlation, context]
         if self.in_view_channels:
             inputs.append(in_view_bins(correlation))
         level0 = ResBlock(w0)(jnp.concatenate(inputs, axis=-1))
-        level1 = ResBlock(w1)(ResBlock(w1, stride=2)(level0))
-        level2 = ResBlock(w2)(ResBlock(w2, stride=2)(level1))
-        level3 = ResBlock(w3)(ResBlock(w3, stride=2)(level2))
-        up2 = ResBlock(w2)(nn.relu(Upsample2x(w2)(level3)) + level2)
-        up1 = ResBlock(w1)(nn.relu(Upsample2x(w1)(up2)) + level1)
-        up0 = ResBlock(w0)(nn.relu(Upsample2x(w0)(up1)) + level0)
+        up0 = hourglass(level0, self.hourglass_widths)
         # The correlation passes straight through, so the network starts from plain matching.
         logits = nn.Conv(bins, (3, 3), padding="SAME")(up0) + 10.0 * correlation
         coarse = soft_argmin(logits)  # 1/4-resolution pixels
