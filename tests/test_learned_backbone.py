@@ -655,7 +655,7 @@ def test_a_training_workdir_grows_into_a_larger_model_as_the_launch_script_asks(
         old_model.apply({"params": old_params}, left, right)["disparity"], atol=1e-4)
     # The same model: the trainer restores it itself; a smaller one: refused, naming the key.
     assert backbone_task.pretrained_params(str(workdir), old_config.model) is None
-    with pytest.raises(CheckpointError, match=r"checkpoint of another model \(differing "
+    with pytest.raises(CheckpointError, match=r"a checkpoint of another model \(differing "
                                               r"model.refine_width"):
         backbone_task.pretrained_params(str(workdir), {**old_config.model.to_dict(),
                                                        "refine_width": 2})

@@ -225,12 +225,13 @@ def pretrained_params(init_from, model_config):
         _, params, manifest = learned.load(None if shipped else init_from)
         saved_model = manifest["model"]
         where = learned.WEIGHTS_DIR if shipped else init_from
-        what = "weights"
+        what, whose = "weights", "the weights'"
     elif (folder / checkpoints.CONFIG_NAME).is_file():
         saved_config = checkpoints.read_config(folder)
         if tasks.task_name(saved_config) != NAME:
             return None  # the trainer names the task mismatch
-        saved_model, params, where, what = saved_config.model, None, init_from, "checkpoint"
+        saved_model, params, where = saved_config.model, None, init_from
+        what, whose = "a checkpoint", "the checkpoint's"
     else:
         return None
     saved, wanted = _normalised_model(saved_model), _normalised_model(model_config)
@@ -241,8 +242,8 @@ def pretrained_params(init_from, model_config):
         return grow_params(params, build_model(model_config))
     if keys:
         raise CheckpointError(
-            f"{where}: config.train.init_from holds a {what} of another model (differing "
-            f"{', '.join(f'model.{k}' for k in keys)}): the {what}'s model {saved} vs "
+            f"{where}: config.train.init_from holds {what} of another model (differing "
+            f"{', '.join(f'model.{k}' for k in keys)}): {whose} model {saved} vs "
             f"config.model {wanted}")
     return params
 
