@@ -10,6 +10,14 @@ starts from exactly stage 8's output (`config.train.init_from` grows the weights
 set is 8000 pairs of a seed no earlier stage used (8), prepared apart:
     drjax prepare --source synthetic --backbone sgbm --data-dir DATA --num-examples 8000 \
         --height 192 --width 384 --seed 8 --test-fraction 0.02
+
+Measured (2026-12-16, 2794 s on 2 cores; the seed-3 and seed-4 validation worlds, 500 pairs
+each, against stage 8): EPE 1.353 -> 1.329 px and D1-3px 6.90 -> 6.98 % on seed 3, 1.297 ->
+1.237 px and 6.72 -> 6.27 % on seed 4, depth error -5 % and -6 %; the out-of-view pixels, the
+module's target, did not improve (EPE 6.67 -> 6.74 and 5.94 -> 6.05 px). It fails the rule the
+shipped stages passed (lower EPE and D1-3px on both worlds); stage 10
+(configs/backbone_synthetic_context_2.py) continues it, passes, and is shipped
+(docs/BACKBONE.md, "Stages 9 and 10").
 """
 
 import backbone_synthetic_fresh_scenes

@@ -536,16 +536,19 @@ def test_shipped_weights_load_and_their_manifest_says_how_they_were_made():
 
 def test_the_last_stage_config_trains_the_shipped_architecture():
     manifest = json.loads((learned.WEIGHTS_DIR / learned.MANIFEST_NAME).read_text())
-    last_stage = load_config(CONFIGS / "backbone_synthetic_fresh_scenes_3.py")
+    last_stage = load_config(CONFIGS / "backbone_synthetic_context_2.py")
     assert last_stage.task == "backbone" and last_stage.model.in_view_channels
+    assert last_stage.model.context_refine
     assert manifest["model"] == json.loads(json.dumps(last_stage.model.to_dict()))
     assert manifest["steps"] == last_stage.train.steps
-    assert manifest["data_seed"] == last_stage.seed
+    assert manifest["config"]["seed"] == last_stage.seed
+    # The last stage reshuffles stage 9's scenes: the data seed is theirs, not config.seed.
+    assert manifest["data_seed"] == manifest["init_from"]["data_seed"] == 8
     chain, stages = manifest, 0
     while chain.get("init_from"):
         chain, stages = chain["init_from"], stages + 1
         assert chain.get("data_seed", 1) != 0  # no stage saw the demo's scenes
-    assert stages >= 7  # launch/train_backbone.sh's eight stages, the grown weights between
+    assert stages >= 9  # launch/train_backbone.sh's ten stages, the grown weights between
 
 
 def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_path):
@@ -659,3 +662,13 @@ def test_a_training_workdir_grows_into_a_larger_model_as_the_launch_script_asks(
                                               r"model.refine_width"):
         backbone_task.pretrained_params(str(workdir), {**old_config.model.to_dict(),
                                                        "refine_width": 2})
+
+
+def test_the_manifest_names_the_seed_the_scenes_were_rendered_with(tmp_path):
+    from drjax.commands.backbone import data_seed
+
+    config = load_config(CONFIGS / "backbone_synthetic_context_2.py")
+    assert data_seed(config) == 9  # auto-prepared data: rendered with config.seed
+    (tmp_path / "metadata.json").write_text(json.dumps({"source": "synthetic", "seed": 8}))
+    config.data.dir = str(tmp_path)
+    assert data_seed(config) == 8  # a reused data set: its own seed, not the new shuffle's

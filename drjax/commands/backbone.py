@@ -121,6 +121,20 @@ def run_evaluate(args) -> dict:
     return results
 
 
+def data_seed(config) -> int:
+    """The seed the training scenes were rendered with: the prepared data set's own record
+    (config.data.dir/metadata.json) when there is one, else config.seed, which also renders
+    auto-prepared data. A stage that reuses another's data under a new config.seed (a new
+    shuffle) still names the scenes it saw."""
+    if config.data.dir:
+        metadata = pathlib.Path(config.data.dir) / "metadata.json"
+        if metadata.is_file():
+            seed = json.loads(metadata.read_text()).get("seed")
+            if seed is not None:
+                return int(seed)
+    return int(config.seed)
+
+
 def run_package(args) -> pathlib.Path:
     from drjax import checkpoints
     from drjax.backbones.learned import package_weights
@@ -131,7 +145,7 @@ def run_package(args) -> pathlib.Path:
         "made_by": args.made_by or f"drjax train --config configs/backbone_synthetic.py "
                                    f"--workdir {args.workdir}",
         "steps": int(config.train.steps),
-        "data_seed": int(config.seed),
+        "data_seed": data_seed(config),
         "data": config.data.auto_prepare.to_dict() if not config.data.dir else config.data.dir,
         "machine": _machine(),
         "train_wall_seconds": args.wall_seconds,
@@ -182,7 +196,7 @@ def _previous_stage(init_from) -> dict | None:
         config = checkpoints.read_config(workdir)
         stage = {"workdir": workdir, "steps": int(config.train.steps),
                  "data": config.data.dir or config.data.auto_prepare.to_dict(),
-                 "data_seed": int(config.seed)}
+                 "data_seed": data_seed(config)}
         return stage, config.train.get("init_from")
 
     return lineage.follow(init_from, weights_stage, workdir_stage)
