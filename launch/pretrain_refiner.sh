@@ -7,17 +7,17 @@
 #   4. stage 2, configs/refiner_pretrain_finetune.py: 4000 steps from stage 1's weights;
 #   5. stage 3, the same config: 3000 steps at peak 2.5e-4 from stage 2's weights;
 #   6. stage 4, the same config: 1200 steps at peak 2.5e-4 from stage 3's weights;
-#   7. stages 5 and 6, the same config: 1200 steps at peak 2.5e-4 each, from the stage before;
+#   7. stages 5, 6 and 7, the same config: 1200 steps at peak 2.5e-4 each, from the stage before;
 #   8. drjax refiner package: the weights with their manifest.
-# The shipped refiner's stages saw five backbones in turn: stages 1-2 the backbone's stage-2
-# weights, stage 3 its stage-5 weights, stages 4, 5 and 6 its stage-6, 7 and 8 weights (stage 8:
-# the shipped ones; the earlier ones are in git history). This script runs all six on the
-# backbone installed beside it, so stages 3-6 reuse stage 2's data set (the same scenes through
+# The shipped refiner's stages saw six backbones in turn: stages 1-2 the backbone's stage-2
+# weights, stage 3 its stage-5 weights, stages 4-7 its stage-6, 7, 8 and 10 weights (stage 10:
+# the shipped ones; the earlier ones are in git history). This script runs all seven on the
+# backbone installed beside it, so stages 3-7 reuse stage 2's data set (the same scenes through
 # the same backbone).
 # Interrupted? Run the same command again: the data sets are reused and each stage resumes from
 # its latest checkpoint (every 250 steps); a finished stage is skipped.
 #
-#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 6)
+#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 7)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 workdir="${1:-runs/refiner_pretrain}"
@@ -47,7 +47,10 @@ drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/st
   --config.train.steps=1200 --config.train.learning_rate=2.5e-4
 drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage6" \
   --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage5" \
+  --config.train.steps=1200 --config.train.learning_rate=2.5e-4
+drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage7" \
+  --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage6" \
   --config.train.steps=1200 --config.train.learning_rate=2.5e-4 "$@"
 trained=$(( $(date +%s) - started ))
-drjax refiner package --workdir "$workdir/stage6" --out "$out" --wall-seconds "$trained" \
+drjax refiner package --workdir "$workdir/stage7" --out "$out" --wall-seconds "$trained" \
   --command "bash launch/pretrain_refiner.sh $workdir $*"
