@@ -39,18 +39,12 @@ drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/st
 drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage3" \
   --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage2" \
   --config.train.steps=3000 --config.train.learning_rate=2.5e-4
-drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage4" \
-  --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage3" \
-  --config.train.steps=1200 --config.train.learning_rate=2.5e-4
-drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage5" \
-  --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage4" \
-  --config.train.steps=1200 --config.train.learning_rate=2.5e-4
-drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage6" \
-  --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage5" \
-  --config.train.steps=1200 --config.train.learning_rate=2.5e-4
-drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage7" \
-  --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage6" \
-  --config.train.steps=1200 --config.train.learning_rate=2.5e-4 "$@"
+for stage in 4 5 6 7; do  # one per new backbone; the overrides go to the last
+  overrides=(); [ "$stage" = 7 ] && overrides=("$@")
+  drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage$stage" \
+    --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage$((stage - 1))" \
+    --config.train.steps=1200 --config.train.learning_rate=2.5e-4 "${overrides[@]}"
+done
 trained=$(( $(date +%s) - started ))
 drjax refiner package --workdir "$workdir/stage7" --out "$out" --wall-seconds "$trained" \
   --command "bash launch/pretrain_refiner.sh $workdir $*"

@@ -43,18 +43,15 @@ drjax train --config configs/backbone_synthetic_inview.py --workdir "$workdir/st
   --config.train.steps=1500 --config.train.learning_rate=2.5e-4 --config.train.warmup_steps=50
 drjax train --config configs/backbone_synthetic_inview.py --workdir "$workdir/stage5" \
   --config.train.init_from="$workdir/stage4" --config.data.dir="$workdir/stage3/data"
-fresh_scenes "$workdir/stage6-data" 5
-drjax train --config configs/backbone_synthetic_fresh_scenes.py --workdir "$workdir/stage6" \
-  --config.train.init_from="$workdir/stage5" --config.data.dir="$workdir/stage6-data"
-fresh_scenes "$workdir/stage7-data" 6
-drjax train --config configs/backbone_synthetic_fresh_scenes_2.py --workdir "$workdir/stage7" \
-  --config.train.init_from="$workdir/stage6" --config.data.dir="$workdir/stage7-data"
-fresh_scenes "$workdir/stage8-data" 7
-drjax train --config configs/backbone_synthetic_fresh_scenes_3.py --workdir "$workdir/stage8" \
-  --config.train.init_from="$workdir/stage7" --config.data.dir="$workdir/stage8-data"
-fresh_scenes "$workdir/stage9-data" 8
-drjax train --config configs/backbone_synthetic_context.py --workdir "$workdir/stage9" \
-  --config.train.init_from="$workdir/stage8" --config.data.dir="$workdir/stage9-data"
+fresh_stage() {  # STAGE SEED CONFIG: new scenes of SEED, then CONFIG from the stage before
+  fresh_scenes "$workdir/stage$1-data" "$2"
+  drjax train --config "configs/$3.py" --workdir "$workdir/stage$1" \
+    --config.train.init_from="$workdir/stage$(($1 - 1))" --config.data.dir="$workdir/stage$1-data"
+}
+fresh_stage 6 5 backbone_synthetic_fresh_scenes
+fresh_stage 7 6 backbone_synthetic_fresh_scenes_2
+fresh_stage 8 7 backbone_synthetic_fresh_scenes_3
+fresh_stage 9 8 backbone_synthetic_context
 drjax train --config configs/backbone_synthetic_context_2.py --workdir "$workdir/stage10" \
   --config.train.init_from="$workdir/stage9" --config.data.dir="$workdir/stage9-data" "$@"
 trained=$(( $(date +%s) - started ))

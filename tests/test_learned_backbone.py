@@ -669,6 +669,7 @@ def test_the_manifest_names_the_seed_the_scenes_were_rendered_with(tmp_path):
 
     config = load_config(CONFIGS / "backbone_synthetic_context_2.py")
     assert data_seed(config) == 9  # auto-prepared data: rendered with config.seed
+    (tmp_path / "dataset_info.json").write_text(json.dumps({"splits": []}))
     (tmp_path / "metadata.json").write_text(json.dumps({"source": "synthetic", "seed": 8}))
     config.data.dir = str(tmp_path)
     assert data_seed(config) == 8  # a reused data set: its own seed, not the new shuffle's

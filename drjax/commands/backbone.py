@@ -126,13 +126,16 @@ def data_seed(config) -> int:
     (config.data.dir/metadata.json) when there is one, else config.seed, which also renders
     auto-prepared data. A stage that reuses another's data under a new config.seed (a new
     shuffle) still names the scenes it saw."""
+    from drjax.data.pipeline import dataset_info
+    from drjax.errors import InputError
+
+    seed = None
     if config.data.dir:
-        metadata = pathlib.Path(config.data.dir) / "metadata.json"
-        if metadata.is_file():
-            seed = json.loads(metadata.read_text()).get("seed")
-            if seed is not None:
-                return int(seed)
-    return int(config.seed)
+        try:
+            seed = dataset_info(config.data.dir).get("seed")
+        except InputError:  # the data set is gone: only the config is left to say
+            pass
+    return int(config.seed if seed is None else seed)
 
 
 def run_package(args) -> pathlib.Path:
