@@ -47,5 +47,6 @@ def get_config():
     config.train.backbone_loss = "disparity"  # "depth": smooth L1 on Z = f b / d (one-step)
     config.train.cross_entropy_weight = 1.0
     config.train.augment_strength = 1.0
+    config.train.out_of_view_weight = 1.0  # main-loss weight where the match is out of view
     config.eval.max_examples = 40
     return config

@@ -16,7 +16,7 @@ from drjax import checkpoints, cli
 from drjax.backbones import learned, make_backbone
 from drjax.backbones.fill import MIN_DISPARITY
 from drjax.backbones.objectives import (
-    coarse_target, photometric_augment, smooth_l1, stereo_loss, two_hot_cross_entropy)
+    coarse_target, out_of_view, photometric_augment, smooth_l1, stereo_loss, two_hot_cross_entropy)
 from drjax.backbones.stereo_net import (
     DOWNSAMPLE, MIN_SIZE, DrStereo, convex_upsample, correlation_volume, in_view_bins, soft_argmin)
 from drjax.configuration import load_config
@@ -236,6 +236,27 @@ def test_depth_and_disparity_losses_differ_and_bad_loss_type_is_refused():
     assert in_px > 0 and in_m > 0 and abs(in_px - in_m) > 1e-3
     with pytest.raises(ValueError, match="loss_type must be one of"):
         stereo_loss(off, batch, mask, loss_type="inverse_depth")
+
+
+def test_out_of_view_pixels_weigh_as_the_config_says():
+    np.testing.assert_array_equal(out_of_view(jnp.full((1, 6), 2.5)),
+                                  [[True, True, True, False, False, False]])
+    batch = _loss_batch(height=4, width=24)
+    batch["disparity_gt"] = jnp.full((2, 4, 24), 6.0)  # columns 0-5 out of view
+    mask = jnp.ones((2, 4, 24), bool)
+    error = jnp.where(jnp.arange(24) < 6, 3.0, 1.5)  # smooth L1: 2.5 out of view, 1.0 in view
+    outputs = {"disparity": batch["disparity_gt"] + error, "cost_logits": jnp.zeros((2, 1, 6, 8))}
+    plain = float(stereo_loss(outputs, batch, mask, ce_weight=0.0))
+    assert plain == pytest.approx((6 * 2.5 + 18 * 1.0) / 24)
+    tripled = float(stereo_loss(outputs, batch, mask, ce_weight=0.0, out_of_view_weight=3.0))
+    assert tripled == pytest.approx((3 * 6 * 2.5 + 18 * 1.0) / (3 * 6 + 18))
+    config = load_config(CONFIGS / "backbone_synthetic.py")
+    assert backbone_task.make_objective(config).out_of_view_weight == 1.0
+    assert backbone_task.make_objective(
+        load_config(CONFIGS / "backbone_synthetic_out_of_view.py")).out_of_view_weight == 3.0
+    with pytest.raises(ConfigError, match="out_of_view_weight must be > 0"):
+        backbone_task.make_objective(load_config(CONFIGS / "backbone_synthetic.py",
+                                                 ["--config.train.out_of_view_weight=0"]))
 
 
 def test_photometric_augment():

@@ -60,8 +60,16 @@ def coarse_target(disparity_gt: ArrayLike, valid: ArrayLike, factor: int, shape)
     return jnp.pad(disparity, pad), jnp.pad(valid, pad)
 
 
+def out_of_view(disparity_gt: ArrayLike) -> jax.Array:
+    """(..., H, W) True where the match x - d_gt (px) lies left of the right image's first
+    column, so the right view does not show the point at all."""
+    disparity = jnp.asarray(disparity_gt)
+    columns = jnp.arange(disparity.shape[-1], dtype=disparity.dtype)
+    return columns - disparity < 0
+
+
 def stereo_loss(outputs, batch, mask, *, loss_type: str = "disparity", ce_weight: float = 0.1,
-                downsample: int = 4) -> jax.Array:
+                downsample: int = 4, out_of_view_weight: float = 1.0) -> jax.Array:
     """The backbone's training loss on a batch (B, H, W).
 
     Args:
@@ -71,17 +79,20 @@ def stereo_loss(outputs, batch, mask, *, loss_type: str = "disparity", ce_weight
       mask: (B, H, W) pixels scored.
       loss_type: "disparity" (smooth L1 in px) or "depth" (smooth L1 in metres on f b / d).
       ce_weight: weight of the two-hot cross-entropy at 1/`downsample`.
+      out_of_view_weight: weight of the main term on pixels whose match is out of the right
+        view (`out_of_view`), against 1 on the others; the term stays a weighted mean.
     """
     if loss_type not in LOSS_TYPES:
         raise ValueError(f"loss_type must be one of {LOSS_TYPES}, got {loss_type!r}")
     disparity = outputs["disparity"]
+    weights = mask * jnp.where(out_of_view(batch["disparity_gt"]), out_of_view_weight, 1.0)
     if loss_type == "disparity":
-        main = losses.masked_mean(smooth_l1(disparity - batch["disparity_gt"]), mask)
+        main = losses.masked_mean(smooth_l1(disparity - batch["disparity_gt"]), weights)
     else:
         per_image = lambda v: jnp.reshape(v, (-1, 1, 1))  # noqa: E731
         focal_baseline = per_image(batch["focal"]) * per_image(batch["baseline"])
         shifted = jnp.maximum(disparity + per_image(batch["doffs"]), 0.05)
-        main = losses.masked_mean(smooth_l1(focal_baseline / shifted - batch["depth_gt"]), mask)
+        main = losses.masked_mean(smooth_l1(focal_baseline / shifted - batch["depth_gt"]), weights)
     logits = outputs["cost_logits"]
     target, target_valid = coarse_target(batch["disparity_gt"], mask, downsample,
                                          logits.shape[-3:-1])

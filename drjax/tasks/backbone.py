@@ -119,6 +119,7 @@ class Objective:
     cross_entropy_weight: float = 0.1
     augment_strength: float = 1.0
     max_depth: float = 100.0
+    out_of_view_weight: float = 1.0
 
     def __call__(self, model, params, batch, rng):
         from drjax.backbones import objectives
@@ -131,7 +132,8 @@ class Objective:
         mask = scored_mask(batch, max_disparity=model.max_disparity,
                            max_depth=self.max_depth if self.loss_type == "depth" else None)
         loss = objectives.stereo_loss(outputs, batch, mask, loss_type=self.loss_type,
-                                      ce_weight=self.cross_entropy_weight)
+                                      ce_weight=self.cross_entropy_weight,
+                                      out_of_view_weight=self.out_of_view_weight)
         scores = disparity_scores(outputs["disparity"], batch, mask)
         return loss, {"loss": loss, **scores}
 
@@ -148,8 +150,12 @@ def make_objective(config) -> Objective:
     strength = float(train.get("augment_strength", 1.0))
     if weight < 0 or strength < 0:
         raise ConfigError("config.train.cross_entropy_weight and augment_strength must be >= 0")
+    out_of_view_weight = float(train.get("out_of_view_weight", 1.0))
+    if not out_of_view_weight > 0:
+        raise ConfigError("config.train.out_of_view_weight must be > 0 (1 weighs out-of-view "
+                          f"pixels like the others), got {out_of_view_weight}")
     return Objective(loss_type=loss_type, cross_entropy_weight=weight, augment_strength=strength,
-                     max_depth=float(train.max_depth))
+                     max_depth=float(train.max_depth), out_of_view_weight=out_of_view_weight)
 
 
 def required_batch_keys(config) -> set:
