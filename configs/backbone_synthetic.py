@@ -48,5 +48,6 @@ def get_config():
     config.train.cross_entropy_weight = 1.0
     config.train.augment_strength = 1.0
     config.train.out_of_view_weight = 1.0  # main-loss weight where the match is out of view
+    config.train.loss_reduction = "pixel"  # "image": each crop's mean weighs the same
     config.eval.max_examples = 40
     return config

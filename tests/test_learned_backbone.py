@@ -16,7 +16,7 @@ from drjax import checkpoints, cli
 from drjax.backbones import learned, make_backbone
 from drjax.backbones.fill import MIN_DISPARITY
 from drjax.backbones.objectives import (
-    coarse_target, out_of_view, photometric_augment, smooth_l1, stereo_loss, two_hot_cross_entropy)
+    coarse_target, out_of_view, photometric_augment, reduce_loss, smooth_l1, stereo_loss, two_hot_cross_entropy)
 from drjax.backbones.stereo_net import (
     DOWNSAMPLE, MIN_SIZE, DrStereo, convex_upsample, correlation_volume, in_view_bins, soft_argmin)
 from drjax.configuration import load_config
@@ -257,6 +257,21 @@ def test_out_of_view_pixels_weigh_as_the_config_says():
     with pytest.raises(ConfigError, match="out_of_view_weight must be > 0"):
         backbone_task.make_objective(load_config(CONFIGS / "backbone_synthetic.py",
                                                  ["--config.train.out_of_view_weight=0"]))
+
+
+def test_an_image_mean_loss_weighs_each_image_alike():
+    values = jnp.stack([jnp.full((2, 4), 1.0), jnp.full((2, 4), 4.0), jnp.full((2, 4), 9.0)])
+    weights = jnp.zeros((3, 2, 4)).at[0].set(1.0).at[1, 0, 0].set(1.0)  # 8, 1 and 0 pixels
+    assert float(reduce_loss(values, weights, "pixel")) == pytest.approx((8 * 1 + 4) / 9)
+    assert float(reduce_loss(values, weights, "image")) == pytest.approx((1 + 4) / 2)
+    assert float(reduce_loss(values, jnp.zeros_like(weights), "image")) == 0.0
+    with pytest.raises(ValueError, match="reduction must be one of"):
+        reduce_loss(values, weights, "batch")
+    assert backbone_task.make_objective(
+        load_config(CONFIGS / "backbone_synthetic_per_image.py")).loss_reduction == "image"
+    with pytest.raises(ConfigError, match="loss_reduction must be one of"):
+        backbone_task.make_objective(load_config(CONFIGS / "backbone_synthetic.py",
+                                                 ["--config.train.loss_reduction=batch"]))
 
 
 def test_photometric_augment():

@@ -18,6 +18,7 @@ from jax.typing import ArrayLike
 from drjax import losses
 
 LOSS_TYPES = ("disparity", "depth")
+LOSS_REDUCTIONS = ("pixel", "image")
 
 
 def smooth_l1(error: ArrayLike, beta: float = 1.0) -> jax.Array:
@@ -68,8 +69,24 @@ def out_of_view(disparity_gt: ArrayLike) -> jax.Array:
     return columns - disparity < 0
 
 
+def reduce_loss(values: ArrayLike, weights: ArrayLike, reduction: str = "pixel") -> jax.Array:
+    """Weighted mean of per-pixel `values` (B, H, W) over `weights` (B, H, W, >= 0).
+
+    "pixel": every weighted pixel of the batch counts the same. "image": each image's weighted
+    mean counts the same (the evaluation's per-image means), over the images with any weight.
+    """
+    if reduction not in LOSS_REDUCTIONS:
+        raise ValueError(f"reduction must be one of {LOSS_REDUCTIONS}, got {reduction!r}")
+    if reduction == "pixel":
+        return losses.masked_mean(values, weights)
+    per_image = losses.masked_mean(values, weights, axis=(-2, -1))
+    scored = (jnp.sum(jnp.asarray(weights), axis=(-2, -1)) > 0).astype(per_image.dtype)
+    return jnp.sum(per_image * scored) / jnp.maximum(jnp.sum(scored), 1.0)
+
+
 def stereo_loss(outputs, batch, mask, *, loss_type: str = "disparity", ce_weight: float = 0.1,
-                downsample: int = 4, out_of_view_weight: float = 1.0) -> jax.Array:
+                downsample: int = 4, out_of_view_weight: float = 1.0,
+                reduction: str = "pixel") -> jax.Array:
     """The backbone's training loss on a batch (B, H, W).
 
     Args:
@@ -81,18 +98,20 @@ def stereo_loss(outputs, batch, mask, *, loss_type: str = "disparity", ce_weight
       ce_weight: weight of the two-hot cross-entropy at 1/`downsample`.
       out_of_view_weight: weight of the main term on pixels whose match is out of the right
         view (`out_of_view`), against 1 on the others; the term stays a weighted mean.
+      reduction: how the main term averages its pixels (`reduce_loss`: "pixel" or "image").
     """
     if loss_type not in LOSS_TYPES:
         raise ValueError(f"loss_type must be one of {LOSS_TYPES}, got {loss_type!r}")
     disparity = outputs["disparity"]
     weights = mask * jnp.where(out_of_view(batch["disparity_gt"]), out_of_view_weight, 1.0)
     if loss_type == "disparity":
-        main = losses.masked_mean(smooth_l1(disparity - batch["disparity_gt"]), weights)
+        main = reduce_loss(smooth_l1(disparity - batch["disparity_gt"]), weights, reduction)
     else:
         per_image = lambda v: jnp.reshape(v, (-1, 1, 1))  # noqa: E731
         focal_baseline = per_image(batch["focal"]) * per_image(batch["baseline"])
         shifted = jnp.maximum(disparity + per_image(batch["doffs"]), 0.05)
-        main = losses.masked_mean(smooth_l1(focal_baseline / shifted - batch["depth_gt"]), weights)
+        main = reduce_loss(smooth_l1(focal_baseline / shifted - batch["depth_gt"]), weights,
+                           reduction)
     logits = outputs["cost_logits"]
     target, target_valid = coarse_target(batch["disparity_gt"], mask, downsample,
                                          logits.shape[-3:-1])

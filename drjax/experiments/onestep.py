@@ -57,6 +57,7 @@ def finetune_config(setup, data_dir: str, *, steps: int, learning_rate: float,
     train.max_depth = float(setup.max_depth)
     for key in ("augment_strength", "cross_entropy_weight", "out_of_view_weight"):
         train[key] = float(trained.get(key, train[key]))
+    train.loss_reduction = str(trained.get("loss_reduction", train.loss_reduction))
     config.eval.max_examples = 0  # scored by the experiment on the data set it prepares
     config.seed = int(setup.seed)
     config.data.dir = str(data_dir)

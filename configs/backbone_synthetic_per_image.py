@@ -1,0 +1,23 @@
+"""Stage 11 candidate of the DrStereo weights: stage 10 on 8000 new scenes with a loss that
+averages per image, as the evaluation does.
+
+The evaluation protocol scores the mean over images of each image's mean error, and after
+stage 10 the worst tenth of the seed-3 validation images carry a third of that mean; most of
+them have few scored pixels (sky and a background beyond 100 m), so a near object cut by the
+left border dominates them. The training loss so far averaged every scored pixel of the batch,
+which gives such crops the least weight. Here each crop's mean counts the same
+(`config.train.loss_reduction = "image"`); everything else is the out-of-view candidate's run
+(configs/backbone_synthetic_out_of_view.py): the same 8000 seed-10 pairs, 4500 steps at peak
+1.5e-4 from stage 10, but every pixel weighted alike:
+    drjax train --config configs/backbone_synthetic_per_image.py --workdir STAGE11 \\
+        --config.train.init_from=STAGE10 --config.data.dir=DATA10
+"""
+
+import backbone_synthetic_out_of_view
+
+
+def get_config():
+    config = backbone_synthetic_out_of_view.get_config()
+    config.train.out_of_view_weight = 1.0
+    config.train.loss_reduction = "image"
+    return config
