@@ -1,5 +1,5 @@
-"""Stage 11 of the DrStereo weights: stage 10 trained on 8000 new scenes with its out-of-view
-pixels weighted up.
+"""A stage-11 candidate of the DrStereo weights, not shipped: stage 10 trained on 8000 new scenes
+with its out-of-view pixels weighted up.
 
 After stage 10 (configs/backbone_synthetic_context_2.py) the pixels whose match lies left of the
 right image hold 42 % of the test split's bad pixels (D1-3px), and the network gets them wrong
@@ -12,6 +12,12 @@ and trains on 8000 pairs of a scene seed no earlier stage used (10), prepared ap
         --height 192 --width 384 --seed 10 --test-fraction 0.02
     drjax train --config configs/backbone_synthetic_out_of_view.py --workdir STAGE11 \\
         --config.train.init_from=STAGE10 --config.data.dir=DATA
+
+Measured (2026-12-17, 2216 s on 2 idle cores; the seed-3 and seed-4 validation worlds, 500 pairs
+each, against stage 10, the rule fixed before the run): EPE 1.266 -> 1.285 px and D1-3px 6.42 ->
+6.69 % on seed 3, 1.229 -> 1.211 px and 6.24 -> 6.15 % on seed 4. It fails the rule. The
+out-of-view pixels improved on seed 4 only (D1-3px 38.8 -> 36.7 %; seed 3 39.4 -> 40.4 %) and
+the occluded ones got worse on both (14.2 -> 14.5 %, 14.2 -> 15.1 %).
 """
 
 import backbone_synthetic_context_2

@@ -88,6 +88,10 @@ def test_evaluate_publishes_the_targets_table(tmp_path):
     written = (tmp_path / "eval" / "backbone_eval.md").read_text()
     assert "| disparity (px) | share of pixels |" in written
     assert "| out of view |" in written
+    spread = scores["synthetic"]["per_image"]["learned"]
+    assert spread["metric"] == "d1_3px" and len(spread["worst"]) == 1
+    assert spread["max"] == max(r["learned"]["d1_3px"] for r in scores["synthetic"]["rows"])
+    assert "Per image, learned D1-3px: median" in written
     figure = cv2.imread(str(tmp_path / "eval" / "backbone_regions.png"))
     assert figure is not None and figure.shape[1] > figure.shape[0] > 0
     assert "backbone_regions.png" in written
@@ -99,6 +103,23 @@ def test_evaluate_publishes_the_targets_table(tmp_path):
     assert "Where the bad pixels are" in text and "D1-3px on the matchable pixels" in text
     assert "| 375x1242 pair | 2.500 s |" in text
     assert f"of {weights} on" in text
+
+
+def test_per_image_spread_names_the_images_that_carry_the_mean():
+    rows = [{"id": f"img{i}", "num_pixels": 100 * (i + 1), "learned": {"d1_3px": value}}
+            for i, value in enumerate([0.02, 0.30, 0.04, 0.0, 0.10, 0.06, 0.01, 0.03, 0.05,
+                                       0.08, 0.01, 0.00, 0.02, 0.05, 0.03, 0.20, 0.04, 0.01,
+                                       0.02, 0.03])]
+    rows.append({"id": "empty", "num_pixels": 0, "learned": {"d1_3px": 0.9}})
+    spread = report.per_image_spread(rows, "learned")
+    assert [image["id"] for image in spread["worst"]] == ["img1", "img15"]
+    assert spread["worst_share_of_mean"] == pytest.approx(0.50 / 1.10)
+    assert spread["max"] == 0.30 and spread["median"] == pytest.approx(0.03)
+    sentence = report.spread_sentence(spread, "learned")
+    assert "worst 2 image(s) hold 45 % of the mean (img1, img15;" in sentence
+    assert "fewest scored pixels among them: 200" in sentence
+    nothing = report.per_image_spread(rows[-1:], "learned")
+    assert nothing["worst"] == [] and nothing["median"] != nothing["median"]  # NaN
 
 
 def test_evaluate_refuses_an_unreadable_bench_before_any_work(tmp_path):

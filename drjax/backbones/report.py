@@ -59,6 +59,37 @@ def _image_metrics(disparity, example, mask) -> dict[str, float]:
     return {name: float(scores[name]) for name in METRICS}
 
 
+def per_image_spread(rows: list[Mapping], method: str, *, metric: str = "d1_3px",
+                     worst_fraction: float = 0.1) -> dict:
+    """How a per-image mean of `metric` is spread over the images, for `method`'s scores.
+
+    Args:
+      rows: compare_backbones' "rows" (images without counted pixels are skipped).
+      method: the key of the scores in each row ("learned" or the reference's name).
+      worst_fraction: the share of images (at least one) listed as the worst.
+
+    Returns:
+      {"metric", "median", "p90", "max", "worst_share_of_mean" (fraction of the sum of `metric`
+       over the images that the worst ones hold), "worst": [{"id", metric, "num_pixels"}],
+       worst first}; the values are in `metric`'s units (fractions for D1).
+    """
+    counted = [row for row in rows if row["num_pixels"] > 0]
+    if not counted:
+        return {"metric": metric, "median": float("nan"), "p90": float("nan"),
+                "max": float("nan"), "worst_share_of_mean": float("nan"), "worst": []}
+    values = np.array([row[method][metric] for row in counted], np.float64)
+    order = np.argsort(-values, kind="stable")
+    count = max(1, int(round(worst_fraction * len(counted))))
+    total = float(values.sum())
+    return {
+        "metric": metric, "median": float(np.median(values)),
+        "p90": float(np.percentile(values, 90)), "max": float(values.max()),
+        "worst_share_of_mean": float(values[order[:count]].sum() / total) if total > 0 else 0.0,
+        "worst": [{"id": counted[i]["id"], metric: float(values[i]),
+                   "num_pixels": int(counted[i]["num_pixels"])} for i in order[:count]],
+    }
+
+
 def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float = 100.0,
                       reference: str = "reference", progress: bool = True,
                       visit=None) -> dict:
@@ -72,8 +103,9 @@ def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float
     Returns:
       {"rows": [{"id", "num_pixels", "learned": {metric}, reference: {metric}, "seconds"}],
        "learned": {metric: mean}, reference: {metric: mean}, "num_images": N,
-       "seconds_per_pair": median, "protocol": {...}}; images without counted pixels are listed
-      and left out of the means.
+       "seconds_per_pair": median, "protocol": {...}, "by_disparity", "by_region",
+       "per_image": {method: per_image_spread}}; images without counted pixels are listed and
+      left out of the means.
     """
     from tqdm import tqdm
 
@@ -110,6 +142,7 @@ def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float
     result["by_disparity"] = {method: _pooled_ranges(images) for method, images in ranges.items()}
     result["by_region"] = {method: pixel_regions.pooled_regions(images)
                            for method, images in regions.items()}
+    result["per_image"] = {method: per_image_spread(rows, method) for method in regions}
     # The first call compiles the network for the image size; later calls are the speed.
     steady = [row["seconds"] for row in rows[1:]] or [row["seconds"] for row in rows]
     result["seconds_per_pair"] = float(np.median(steady)) if steady else float("nan")
@@ -139,7 +172,20 @@ def markdown(result: Mapping, *, reference: str = "reference", title: str = "") 
     if "by_region" in result:
         lines += [""] + pixel_regions.markdown_lines(
             result["by_region"], (("learned", "learned"), (reference, reference)))
+    if result.get("per_image", {}).get("learned", {}).get("worst"):
+        lines += ["", spread_sentence(result["per_image"]["learned"], "learned")]
     return "\n".join(lines) + "\n"
+
+
+def spread_sentence(spread: Mapping, label: str) -> str:
+    """One line on how the per-image D1-3px of `label` spreads (per_image_spread's dict)."""
+    worst = spread["worst"]
+    fewest = min(image["num_pixels"] for image in worst)
+    return (f"Per image, {label} D1-3px: median {100 * spread['median']:.1f} %, 90th percentile "
+            f"{100 * spread['p90']:.1f} %, worst {100 * spread['max']:.1f} %; the worst "
+            f"{len(worst)} image(s) hold {100 * spread['worst_share_of_mean']:.0f} % of the mean "
+            f"({', '.join(image['id'] for image in worst[:5])}{', ...' if len(worst) > 5 else ''};"
+            f" fewest scored pixels among them: {fewest}).")
 
 
 # Display colours (RGB in [0, 1]) of the regions, in drjax.pixel_regions.REGIONS order.
@@ -214,6 +260,8 @@ def targets_markdown(heldout: Mapping, bench: Mapping | None = None, *,
         lines += ["", "Where the bad pixels are, on the same split:", ""]
         lines += pixel_regions.markdown_lines(
             synthetic["by_region"], (("learned", "learned"), (reference, reference)))
+    if synthetic.get("per_image", {}).get("learned", {}).get("worst"):
+        lines += ["", spread_sentence(synthetic["per_image"]["learned"], "learned")]
     return "\n".join(lines) + "\n"
 
 
