@@ -15,16 +15,25 @@ FOCAL, BASELINE = 720.0, 0.54
 
 # Few distinct shapes: every new shape costs an XLA compile.
 shapes = st.sampled_from([(1, 1), (3, 5), (2, 3, 4)])
+
+
+def float32s(low: float, high: float):
+    """Floats in [low, high] that a float32 array holds exactly (no subnormals: XLA on CPU
+    flushes them to zero, and hypothesis refuses elements that change when stored)."""
+    return st.floats(float(np.float32(low)), float(np.float32(high)), width=32,
+                     allow_subnormal=False)
+
+
 # Disparities from exactly 0 to near zero to beyond any backbone's range, and negative ones.
 extreme_disparity = st.one_of(
-    st.just(0.0), st.floats(-1e3, 0.0), st.floats(1e-6, 1e-2), st.floats(0.01, 2e3)
+    st.just(0.0), float32s(-1e3, 0.0), float32s(1e-6, 1e-2), float32s(0.01, 2e3)
 )
-extreme_depth = st.one_of(st.just(0.0), st.floats(1e-4, 1e-1), st.floats(0.1, 100.0),
-                          st.floats(100.0, 1e6))
+extreme_depth = st.one_of(st.just(0.0), float32s(1e-4, 1e-1), float32s(0.1, 100.0),
+                          float32s(100.0, 1e6))
 
 
 @settings(max_examples=20)
-@given(hnp.arrays(np.float32, shapes, elements=extreme_disparity.map(np.float32)))
+@given(hnp.arrays(np.float32, shapes, elements=extreme_disparity))
 def test_triangulation_is_finite_with_finite_gradients(disparity):
     depth = geometry.disparity_to_depth(disparity, focal=FOCAL, baseline=BASELINE)
     assert depth.shape == disparity.shape
@@ -45,10 +54,10 @@ def test_triangulation_is_finite_with_finite_gradients(disparity):
 )
 def test_losses_and_their_gradients_stay_finite_at_extremes(data, shape):
     arrays = lambda elements: data.draw(  # noqa: E731
-        hnp.arrays(np.float32, shape, elements=elements.map(np.float32)))
+        hnp.arrays(np.float32, shape, elements=elements))
     depth_backbone = arrays(extreme_depth)
     depth_gt = arrays(extreme_depth)
-    residual = arrays(st.floats(-10.0, 10.0))
+    residual = arrays(float32s(-10.0, 10.0))
     disparity_gt = geometry.depth_to_disparity(depth_gt, focal=FOCAL, baseline=BASELINE)
     valid = losses.evaluation_mask(depth_gt, disparity_gt, max_depth=100.0, max_disparity=192.0)
     assert not np.any(np.asarray(valid) & (np.asarray(depth_gt) > 100.0))
