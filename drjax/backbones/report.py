@@ -178,10 +178,12 @@ def markdown(result: Mapping, *, reference: str = "reference", title: str = "") 
 
 
 def spread_sentence(spread: Mapping, label: str) -> str:
-    """One line on how the per-image D1-3px of `label` spreads (per_image_spread's dict)."""
+    """One line on how the per-image D1 of `label` spreads (per_image_spread's dict of a D1
+    metric, "d1_1px" or "d1_3px", printed in percent)."""
+    name = {"d1_1px": "D1-1px", "d1_3px": "D1-3px"}[spread["metric"]]
     worst = spread["worst"]
     fewest = min(image["num_pixels"] for image in worst)
-    return (f"Per image, {label} D1-3px: median {100 * spread['median']:.1f} %, 90th percentile "
+    return (f"Per image, {label} {name}: median {100 * spread['median']:.1f} %, 90th percentile "
             f"{100 * spread['p90']:.1f} %, worst {100 * spread['max']:.1f} %; the worst "
             f"{len(worst)} image(s) hold {100 * spread['worst_share_of_mean']:.0f} % of the mean "
             f"({', '.join(image['id'] for image in worst[:5])}{', ...' if len(worst) > 5 else ''};"
