@@ -172,9 +172,14 @@ def markdown(result: Mapping, *, reference: str = "reference", title: str = "") 
     if "by_region" in result:
         lines += [""] + pixel_regions.markdown_lines(
             result["by_region"], (("learned", "learned"), (reference, reference)))
-    if result.get("per_image", {}).get("learned", {}).get("worst"):
-        lines += ["", spread_sentence(result["per_image"]["learned"], "learned")]
+    lines += _spread_lines(result)
     return "\n".join(lines) + "\n"
+
+
+def _spread_lines(result: Mapping) -> list[str]:
+    """A blank line and the learned backbone's spread_sentence, when `result` has one to say."""
+    spread = result.get("per_image", {}).get("learned", {})
+    return ["", spread_sentence(spread, "learned")] if spread.get("worst") else []
 
 
 def spread_sentence(spread: Mapping, label: str) -> str:
@@ -262,8 +267,7 @@ def targets_markdown(heldout: Mapping, bench: Mapping | None = None, *,
         lines += ["", "Where the bad pixels are, on the same split:", ""]
         lines += pixel_regions.markdown_lines(
             synthetic["by_region"], (("learned", "learned"), (reference, reference)))
-    if synthetic.get("per_image", {}).get("learned", {}).get("worst"):
-        lines += ["", spread_sentence(synthetic["per_image"]["learned"], "learned")]
+    lines += _spread_lines(synthetic)
     return "\n".join(lines) + "\n"
 
 
