@@ -1,5 +1,6 @@
-"""`drjax backbone {evaluate,package}`: score the learned backbone beside SGBM, and turn a
-backbone training run into a weights folder (what drjax ships in drjax/backbones/weights/)."""
+"""`drjax backbone {evaluate,compare,package}`: score the learned backbone beside SGBM, compare
+weights pair by pair on fresh scenes, and turn a backbone training run into a weights folder
+(what drjax ships in drjax/backbones/weights/)."""
 
 from __future__ import annotations
 
@@ -29,6 +30,23 @@ def configure(parser):
     evaluate.add_argument("--bench", metavar="JSON",
                           help="`drjax bench --only backbone` JSON whose speeds the published "
                           "table shows")
+    compare = sub.add_parser(
+        "compare", help="paired per-image comparison of backbone weights on fresh synthetic scenes",
+        description="Renders NUM_EXAMPLES synthetic pairs of each --seed (use seeds no weights "
+        "were trained on, and not the demo's seed 0), scores every weights on the same pairs and "
+        "reports each candidate's per-image difference from the baseline with its standard error.")
+    compare.add_argument("--out", required=True, help="folder for compare.json and compare.md")
+    compare.add_argument("--baseline", default="shipped",
+                         help="weights folder, training workdir or 'shipped' (default)")
+    compare.add_argument("--candidate", action="append", required=True, metavar="WEIGHTS",
+                         help="weights folder or training workdir (repeatable)")
+    compare.add_argument("--seed", type=int, action="append", required=True,
+                         help="synthetic world to render (repeatable: one table per seed and "
+                         "one for all of them)")
+    compare.add_argument("--num-examples", type=int, default=300, help="pairs per seed")
+    compare.add_argument("--height", type=int, default=192)
+    compare.add_argument("--width", type=int, default=384)
+    compare.add_argument("--max-depth", type=float, default=100.0)
     package = sub.add_parser(
         "package", help="write a backbone training run as a weights folder with its manifest")
     package.add_argument("--workdir", required=True, help="drjax train --workdir of the backbone")
@@ -205,9 +223,86 @@ def _previous_stage(init_from) -> dict | None:
     return lineage.follow(init_from, weights_stage, workdir_stage)
 
 
+def _weights_name(weights: str) -> str:
+    return "shipped" if weights == "shipped" else pathlib.Path(weights).name or str(weights)
+
+
+def _trained_seeds(weights: str) -> set[int]:
+    """The data seeds `weights` (or what it was fine-tuned from) were trained on, as far as
+    their manifest or training config records them."""
+    from drjax import checkpoints
+    from drjax.backbones import learned, paired
+
+    folder = learned.WEIGHTS_DIR if weights == "shipped" else pathlib.Path(weights)
+    if (folder / learned.MANIFEST_NAME).is_file():
+        return paired.training_seeds(learned._read_manifest(folder))
+    config = checkpoints.read_config(folder)
+    return paired.training_seeds({"data_seed": data_seed(config),
+                                  "init_from": _previous_stage(config.train.init_from)})
+
+
+def run_compare(args) -> dict:
+    from drjax.backbones import make_backbone, paired
+    from drjax.errors import InputError
+    from drjax.evaluate import write_json, write_text_atomic
+
+    weights = {}
+    for path in [args.baseline, *args.candidate]:
+        name = _weights_name(path)
+        if name in weights:
+            raise InputError(f"two weights are both called {name!r}: give folders of "
+                             "different names", path)
+        weights[name] = path
+    if args.num_examples < 2:
+        raise InputError(f"--num-examples must be at least 2 (a standard error needs two "
+                         f"pairs), got {args.num_examples}")
+    backbones = {name: make_backbone("learned", checkpoint=None if path == "shipped" else path)
+                 for name, path in weights.items()}
+    warnings = []
+    if 0 in args.seed:
+        warnings.append("seed 0 holds the demo's held-out test split: weights chosen on it are "
+                        "tuned to the test")
+    for name, path in weights.items():
+        seen = sorted(_trained_seeds(path) & set(args.seed))
+        if seen:
+            warnings.append(f"{name} was trained on scenes of seed {', '.join(map(str, seen))}")
+    for warning in warnings:
+        print(f"warning: {warning}")
+    per_seed, pooled = {}, {"ids": [], "scores": {name: [] for name in weights}}
+    for seed in args.seed:
+        examples = paired.synthetic_examples(seed, args.num_examples, height=args.height,
+                                             width=args.width)
+        scored = paired.score_weights(backbones, examples, max_depth=args.max_depth)
+        per_seed[seed] = scored
+        pooled["ids"] += [f"{seed}/{image}" for image in scored["ids"]]
+        for name in weights:
+            pooled["scores"][name] += scored["scores"][name]
+    baseline = _weights_name(args.baseline)
+    result = {"weights": weights, "warnings": warnings, "machine": _machine(),
+              "protocol": {"max_depth": args.max_depth, "size": [args.height, args.width],
+                           "num_examples_per_seed": args.num_examples, "per_image_means": True},
+              "seeds": {str(seed): {**paired.paired_differences(scored["scores"], baseline),
+                                    "rows": scored}
+                        for seed, scored in per_seed.items()}}
+    text = f"## Paired comparison against {baseline} ({args.height}x{args.width}, depth <= " \
+           f"{args.max_depth:g} m)\n\n" + "".join(f"warning: {w}\n\n" for w in warnings)
+    for seed in args.seed:
+        text += paired.markdown(result["seeds"][str(seed)], title=f"seed {seed}")
+    if len(args.seed) > 1:
+        result["all"] = paired.paired_differences(pooled["scores"], baseline)
+        text += paired.markdown(result["all"], title="all seeds")
+    out = pathlib.Path(args.out)
+    write_json(out / "compare.json", result)
+    write_text_atomic(out / "compare.md", text)
+    print(text, end="")
+    return result
+
+
 def run(args) -> int:
     if args.action == "evaluate":
         run_evaluate(args)
+    elif args.action == "compare":
+        run_compare(args)
     else:
         run_package(args)
     return 0
