@@ -8,43 +8,48 @@
 #   5. stage 3, the same config: 3000 steps at peak 2.5e-4 from stage 2's weights;
 #   6. stage 4, the same config: 1200 steps at peak 2.5e-4 from stage 3's weights;
 #   7. stages 5, 6 and 7, the same config: 1200 steps at peak 2.5e-4 each, from the stage before;
-#   8. drjax refiner package: the weights with their manifest.
-# The shipped refiner's stages saw six backbones in turn: stages 1-2 the backbone's stage-2
-# weights, stage 3 its stage-5 weights, stages 4-7 its stage-6, 7, 8 and 10 weights (stage 10:
-# the shipped ones; the earlier ones are in git history). This script runs all seven on the
+#   8. drjax prepare: 2400 new scenes of seed 11 through the same backbone;
+#   9. stage 8, the same config: 1200 steps at peak 2.5e-4 on them, from stage 7's weights;
+#  10. drjax refiner package: the weights with their manifest.
+# The shipped refiner's stages saw seven backbones in turn: stages 1-2 the backbone's stage-2
+# weights, stage 3 its stage-5 weights, stages 4-8 its stage-6, 7, 8, 10 and 11 weights (stage
+# 11: the shipped ones; the earlier ones are in git history). This script runs all eight on the
 # backbone installed beside it, so stages 3-7 reuse stage 2's data set (the same scenes through
-# the same backbone).
+# the same backbone); stage 8 adds new scenes.
 # Interrupted? Run the same command again: the data sets are reused and each stage resumes from
 # its latest checkpoint (every 250 steps); a finished stage is skipped.
 #
-#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 7)
+#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 8)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 workdir="${1:-runs/refiner_pretrain}"
 shift || true
 out="${DRJAX_REFINER_WEIGHTS_OUT:-drjax/models/weights}"
-prepare() {  # DATA_DIR NUM_EXAMPLES
+prepare() {  # DATA_DIR NUM_EXAMPLES SEED
   if [ ! -f "$1/dataset_info.json" ]; then
     drjax prepare --source synthetic --backbone learned --data-dir "$1" \
-      --num-examples "$2" --height 192 --width 384 --seed 2 --overwrite
+      --num-examples "$2" --height 192 --width 384 --seed "$3" --overwrite
   fi
 }
 started=$(date +%s)
-prepare "$workdir/data" 1200
+prepare "$workdir/data" 1200 2
 drjax train --config configs/refiner_pretrain.py --workdir "$workdir/train" \
   --config.data.dir="$workdir/data"
-prepare "$workdir/data2" 2400
+prepare "$workdir/data2" 2400 2
 drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage2" \
   --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/train"
 drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage3" \
   --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage2" \
   --config.train.steps=3000 --config.train.learning_rate=2.5e-4
-for stage in 4 5 6 7; do  # one per new backbone; the overrides go to the last
-  overrides=(); [ "$stage" = 7 ] && overrides=("$@")
+for stage in 4 5 6 7; do  # one per new backbone
   drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage$stage" \
     --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage$((stage - 1))" \
-    --config.train.steps=1200 --config.train.learning_rate=2.5e-4 "${overrides[@]}"
+    --config.train.steps=1200 --config.train.learning_rate=2.5e-4
 done
+prepare "$workdir/data8" 2400 11
+drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage8" \
+  --config.data.dir="$workdir/data8" --config.train.init_from="$workdir/stage7" \
+  --config.train.steps=1200 --config.train.learning_rate=2.5e-4 "$@"
 trained=$(( $(date +%s) - started ))
-drjax refiner package --workdir "$workdir/stage7" --out "$out" --wall-seconds "$trained" \
+drjax refiner package --workdir "$workdir/stage8" --out "$out" --wall-seconds "$trained" \
   --command "bash launch/pretrain_refiner.sh $workdir $*"

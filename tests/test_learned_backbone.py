@@ -572,19 +572,20 @@ def test_shipped_weights_load_and_their_manifest_says_how_they_were_made():
 
 def test_the_last_stage_config_trains_the_shipped_architecture():
     manifest = json.loads((learned.WEIGHTS_DIR / learned.MANIFEST_NAME).read_text())
-    last_stage = load_config(CONFIGS / "backbone_synthetic_context_2.py")
+    last_stage = load_config(CONFIGS / "backbone_synthetic_out_of_view.py")
     assert last_stage.task == "backbone" and last_stage.model.in_view_channels
-    assert last_stage.model.context_refine
+    assert last_stage.model.context_refine and last_stage.train.out_of_view_weight == 3.0
     assert manifest["model"] == json.loads(json.dumps(last_stage.model.to_dict()))
     assert manifest["steps"] == last_stage.train.steps
     assert manifest["config"]["seed"] == last_stage.seed
-    # The last stage reshuffles stage 9's scenes: the data seed is theirs, not config.seed.
-    assert manifest["data_seed"] == manifest["init_from"]["data_seed"] == 8
+    assert manifest["config"]["train"]["out_of_view_weight"] == 3.0
+    # Stage 11 trains on new scenes of seed 10; stage 10 reshuffled stage 9's, of seed 8.
+    assert manifest["data_seed"] == 10 and manifest["init_from"]["data_seed"] == 8
     chain, stages = manifest, 0
     while chain.get("init_from"):
         chain, stages = chain["init_from"], stages + 1
         assert chain.get("data_seed", 1) != 0  # no stage saw the demo's scenes
-    assert stages >= 9  # launch/train_backbone.sh's ten stages, the grown weights between
+    assert stages >= 10  # launch/train_backbone.sh's eleven stages, the grown weights between
 
 
 def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_path):
@@ -677,6 +678,35 @@ def test_weights_without_the_context_refinement_grow_into_a_model_with_it(tmp_pa
         backbone_task.pretrained_params(str(folder), {**wanted, "context_widths": [4, 4, 4, 4]})
     with pytest.raises(ConfigError, match="context_widths needs 4 positive"):
         backbone_task.build_model({**wanted, "context_widths": [4, 4]})
+
+
+def test_weights_grow_a_stacked_aggregation_that_starts_from_their_own_output(tmp_path):
+    from _tiny_backbone import TINY_MODEL, write_tiny_weights
+
+    folder = write_tiny_weights(tmp_path / "plain", model={**TINY_MODEL, "context_refine": True,
+                                                           "context_widths": [4, 4, 8, 8]})
+    plain_model, plain_params, manifest = learned.load(str(folder))
+    wanted = {**manifest["model"], "stacked_aggregation": True}
+    grown = backbone_task.pretrained_params(str(folder), wanted)
+    assert set(grown) - set(plain_params) == {"stacked"}
+    model = backbone_task.build_model(wanted)
+    rng = np.random.default_rng(3)
+    left, right = (jnp.asarray(rng.uniform(size=(1, 40, 72, 3)), jnp.float32) for _ in range(2))
+    grown_out = model.apply({"params": grown}, left, right)
+    plain_out = plain_model.apply({"params": plain_params}, left, right)
+    np.testing.assert_allclose(grown_out["cost_logits"], plain_out["cost_logits"], atol=1e-4)
+    np.testing.assert_allclose(grown_out["disparity"], plain_out["disparity"], atol=1e-4)
+    # A non-zero output layer moves the cost distribution, and with it the disparity.
+    nudged = jax.tree.map(lambda v: v, grown)
+    bias = np.zeros(grown["stacked"]["Conv_0"]["bias"].shape, np.float32)
+    bias[-1] = 20.0  # all the mass on the largest disparity bin
+    nudged["stacked"]["Conv_0"]["bias"] = bias
+    moved = model.apply({"params": nudged}, left, right)["disparity_coarse"]
+    assert float(moved.mean()) > float(grown_out["disparity_coarse"].mean()) + 5.0
+    # Weights that have it do not shrink back into a model without it.
+    folder = write_tiny_weights(tmp_path / "stacked", model=wanted)
+    with pytest.raises(CheckpointError, match="model.stacked_aggregation"):
+        backbone_task.pretrained_params(str(folder), manifest["model"])
 
 
 def test_a_training_workdir_grows_into_a_larger_model_as_the_launch_script_asks(trained):

@@ -210,6 +210,26 @@ class ContextRefinement(nn.Module):
         return 2.0 * residual
 
 
+class StackedAggregation(nn.Module):
+    """A second hourglass at 1/4 over the first one's features and its disparity distribution,
+    returning a residual (B, h, w, D) for the cost logits (PSMNet's stacked hourglasses, in 2D).
+
+    Its output layer starts at zero, so weights trained without it start from exactly their
+    own output; it adds capacity where the disparity is decided (the 1/4 distribution) rather
+    than after it.
+    """
+
+    widths: tuple[int, int, int, int] = (48, 64, 96, 128)
+
+    @nn.compact
+    def __call__(self, features: jax.Array, logits: jax.Array) -> jax.Array:
+        x = jnp.concatenate([features, jax.nn.softmax(logits, axis=-1)], axis=-1)
+        level0 = ResBlock(self.widths[0])(x)
+        up0 = hourglass(level0, self.widths)
+        return nn.Conv(logits.shape[-1], (3, 3), padding="SAME",
+                       kernel_init=nn.initializers.zeros)(up0)
+
+
 class DrStereo(nn.Module):
     """Rectified pair -> left-view disparity (px).
 
@@ -224,6 +244,8 @@ class DrStereo(nn.Module):
         an unmatchable bin from a poor match, and out-of-view pixels are where it errs most.
       context_refine: add the ContextRefinement U-Net after the edge-aware refinement.
       context_widths: channels of its levels at 1/2, 1/4, 1/8 and 1/16.
+      stacked_aggregation: add a second hourglass (StackedAggregation, hourglass_widths) that
+        corrects the first one's cost logits.
     """
 
     max_disparity: int = 192
@@ -234,6 +256,7 @@ class DrStereo(nn.Module):
     in_view_channels: bool = False
     context_refine: bool = False
     context_widths: tuple[int, int, int, int] = (16, 24, 32, 48)
+    stacked_aggregation: bool = False
 
     @nn.compact
     def __call__(self, left: jax.Array, right: jax.Array) -> dict[str, jax.Array]:
@@ -276,6 +299,9 @@ class DrStereo(nn.Module):
         up0 = hourglass(level0, self.hourglass_widths)
         # The correlation passes straight through, so the network starts from plain matching.
         logits = nn.Conv(bins, (3, 3), padding="SAME")(up0) + 10.0 * correlation
+        if self.stacked_aggregation:
+            logits = logits + StackedAggregation(self.hourglass_widths, name="stacked")(up0,
+                                                                                       logits)
         coarse = soft_argmin(logits)  # 1/4-resolution pixels
 
         mask = ConvBN(w0)(up0)

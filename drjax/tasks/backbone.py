@@ -22,7 +22,7 @@ from drjax.errors import CheckpointError, ConfigError
 
 NAME = "backbone"
 MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width",
-              "in_view_channels", "context_refine", "context_widths")
+              "in_view_channels", "context_refine", "context_widths", "stacked_aggregation")
 BATCH_KEYS = ("left", "right", "disparity_gt", "depth_gt", "valid", "focal", "baseline", "doffs")
 # A shard's own backbone disparity, scored beside the network when present.
 REFERENCE_KEY = "disparity_backbone"
@@ -62,7 +62,8 @@ def build_model(model_config):
                     refine_width=refine_width,
                     in_view_channels=bool(values.get("in_view_channels", False)),
                     context_refine=bool(values.get("context_refine", False)),
-                    context_widths=context)
+                    context_widths=context,
+                    stacked_aggregation=bool(values.get("stacked_aggregation", False)))
 
 
 def model_defaults() -> dict:
@@ -263,9 +264,10 @@ def pretrained_params(init_from, model_config):
 
 # Model keys whose value here adds to a network that weights trained without it can start from,
 # computing exactly the old network's function: new kernel inputs start at zero
-# (in_view_channels), a new module's output layer starts at zero (context_refine). Keys that
-# only shape such an addition (context_widths) may differ when the addition is being made.
-GROWABLE = {"in_view_channels": True, "context_refine": True}
+# (in_view_channels), a new module's output layer starts at zero (context_refine,
+# stacked_aggregation). Keys that only shape such an addition (context_widths) may differ when
+# the addition is being made.
+GROWABLE = {"in_view_channels": True, "context_refine": True, "stacked_aggregation": True}
 SHAPES_AN_ADDITION = {"context_widths": "context_refine"}
 
 
