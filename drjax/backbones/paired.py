@@ -131,9 +131,9 @@ def _value(metric: str, value: float) -> str:
 
 
 def _delta(metric: str, part: Mapping) -> str:
-    scale, unit = (100.0, " pt") if metric.startswith("d1") else (1.0, "")
-    return (f"{scale * part['mean']:+.2f} ± {scale * part['standard_error']:.2f}{unit} "
-            f"({part['verdict']})")
+    scale, unit, digits = (100.0, " pt", 2) if metric.startswith("d1") else (1.0, "", 3)
+    return (f"{scale * part['mean']:+.{digits}f} ± {scale * part['standard_error']:.{digits}f}"
+            f"{unit} ({part['verdict']})")
 
 
 COLUMNS = (("epe", "EPE (px)"), ("d1_3px", "D1-3px"), ("depth_error", "depth error (m)"))
@@ -153,7 +153,7 @@ def markdown(result: Mapping, *, title: str = "") -> str:
         lines.append(f"| {name} | " + " | ".join(cells + changes) + " |")
     lines += ["", f"{result['num_images']} pairs scored; a difference is \"lower\" or "
               f"\"higher\" when it lies {DEFAULT_Z:g} standard errors of the paired "
-              "per-image differences from zero.", ""]
+              "per-image differences from zero.", "", ""]
     return "\n".join(lines)
 
 
