@@ -97,3 +97,17 @@ def test_compare_refuses_two_weights_of_one_name(tmp_path):
     assert code != 0
     assert "two weights are both called 'weights'" in err.getvalue()
     assert not (tmp_path / "cmp").exists()
+
+
+def test_compare_says_which_seed_had_too_few_scored_pairs(tmp_path):
+    weights = write_tiny_weights(tmp_path / "base")
+    other = write_tiny_weights(tmp_path / "other", seed=1)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = cli.main(["backbone", "compare", "--out", str(tmp_path / "cmp"),
+                         "--baseline", str(weights), "--candidate", str(other), "--seed", "5",
+                         "--num-examples", "2", "--height", "48", "--width", "96",
+                         "--max-depth", "0.001"])  # no pixel is that near: nothing is scored
+    assert code != 0
+    assert "seed 5: a paired comparison needs at least 2 scored images, got 0" in err.getvalue()
+    assert not (tmp_path / "cmp" / "compare.json").exists()

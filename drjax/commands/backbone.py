@@ -278,10 +278,17 @@ def run_compare(args) -> dict:
         for name in weights:
             pooled["scores"][name] += scored["scores"][name]
     baseline = _weights_name(args.baseline)
+
+    def differences(scores, where):
+        try:
+            return paired.paired_differences(scores, baseline)
+        except ValueError as error:  # e.g. too few pairs with scored pixels
+            raise InputError(f"{where}: {error}") from None
+
     result = {"weights": weights, "warnings": warnings, "machine": _machine(),
               "protocol": {"max_depth": args.max_depth, "size": [args.height, args.width],
                            "num_examples_per_seed": args.num_examples, "per_image_means": True},
-              "seeds": {str(seed): {**paired.paired_differences(scored["scores"], baseline),
+              "seeds": {str(seed): {**differences(scored["scores"], f"seed {seed}"),
                                     "rows": scored}
                         for seed, scored in per_seed.items()}}
     text = f"## Paired comparison against {baseline} ({args.height}x{args.width}, depth <= " \
@@ -289,7 +296,7 @@ def run_compare(args) -> dict:
     for seed in args.seed:
         text += paired.markdown(result["seeds"][str(seed)], title=f"seed {seed}")
     if len(args.seed) > 1:
-        result["all"] = paired.paired_differences(pooled["scores"], baseline)
+        result["all"] = differences(pooled["scores"], "all seeds")
         text += paired.markdown(result["all"], title="all seeds")
     out = pathlib.Path(args.out)
     write_json(out / "compare.json", result)
