@@ -16,7 +16,10 @@ Measured (2026-12-17, 2444 s on 2 cores, briefly shared with short test runs; th
 worlds against stage 10, the same rule): EPE 1.266 -> 1.292 px and D1-3px 6.42 -> 6.49 % on
 seed 3, 1.229 -> 1.212 px and 6.24 -> 6.13 % on seed 4, depth error -1 % and -2 %. It fails the
 rule on seed 3, as the out-of-view candidate did, on the same batches; so did the average of the
-two candidates' weights (seed 3: 1.282 px, 6.57 %). docs/BACKBONE.md, "Stage 11 candidates".
+two candidates' weights (seed 3: 1.282 px, 6.57 %). On 600 fresh pairs (seeds 21 and 22,
+`drjax backbone compare`, paired per image) it is within noise of stage 10 (D1-3px -0.05 +- 0.06
+points, EPE -0.010 +- 0.012 px), while the out-of-view candidate is lower and became stage 11.
+docs/BACKBONE.md, section "Stage 11".
 """
 
 import backbone_synthetic_out_of_view
