@@ -22,8 +22,9 @@ same steps moved that refiner 2.555 -> 2.619 m (+2.5 %); with the stage-6 pair s
 665 steps moved it 2.406 -> 2.411 m (+0.2 %). With the stage-11 pair (eight-stage refiner,
 2026-12-17) 627 steps at 3e-5 raise depth error on both validation worlds (200 pairs through the
 stage-11 backbone: 1.957 -> 2.010 m on seed 3, 1.732 -> 1.764 m on seed 4) and on the demo's
-split (1.996 -> 2.043 m): the pretrained refiner has seen 3840 pairs of this backbone's errors,
-and the demo's 160 now cost it more than they add. No other rate has been tried on this pair.
+split (1.996 -> 2.043 m): the pretrained refiner has seen 1920 training pairs through this
+backbone (and 1920 others through earlier ones), and the demo's 160 now cost it more than they
+add. No other rate has been tried on this pair.
 `drjax demo --from-scratch` trains configs/synthetic_paper.py from random weights.
 """
 
