@@ -178,9 +178,10 @@ class Checkpointer:
         self.manager.close()
 
 
-def restore_params(workdir, *, sharding=None, config=None):
-    """(params, saved config) of the latest checkpoint in `workdir`, placed by `sharding`
-    (default: the first local device), so it loads on any number of devices.
+def restore_params(workdir, *, sharding=None, config=None, step: int | None = None):
+    """(params, saved config) of the latest checkpoint in `workdir` (or of `step`, one that is
+    kept), placed by `sharding` (default: the first local device), so it loads on any number of
+    devices.
 
     With `config`, its model must equal the saved one (CheckpointError otherwise).
     """
@@ -194,15 +195,29 @@ def restore_params(workdir, *, sharding=None, config=None):
         require_same_model(saved, config, where=str(workdir))
     checkpointer = Checkpointer(workdir, async_save=False)
     try:
-        step = checkpointer.latest_step()
+        kept = checkpointer.manager.all_steps()
         if step is None:
-            raise CheckpointError(f"{checkpointer.directory}: no complete checkpoint found")
+            step = checkpointer.latest_step()
+            if step is None:
+                raise CheckpointError(f"{checkpointer.directory}: no complete checkpoint found")
+        elif int(step) not in kept:
+            raise CheckpointError(f"{checkpointer.directory}: no checkpoint of step {step} "
+                                  f"(kept: {sorted(kept)})")
         sharding = sharding or jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
         abstract = train.abstract_train_state(saved, sharding=sharding)
         state, _ = checkpointer.restore(step, abstract)
     finally:
         checkpointer.close()
     return state.params, saved
+
+
+def kept_steps(workdir) -> list[int]:
+    """The steps of the complete checkpoints kept in `workdir`, oldest first."""
+    checkpointer = Checkpointer(workdir, async_save=False)
+    try:
+        return sorted(int(s) for s in checkpointer.manager.all_steps())
+    finally:
+        checkpointer.close()
 
 
 def latest_step(workdir) -> int | None:

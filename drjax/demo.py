@@ -51,6 +51,7 @@ class Plan:
     max_steps: int
     reserve_seconds: float  # kept for evaluation, figures and inference
     infer_pairs: int = 3
+    select: bool = False  # choose the refiner on a validation fold (drjax.selection)
 
 
 def make_plan(minutes: float, *, smoke: bool, config) -> Plan:
@@ -108,7 +109,13 @@ def _train_iterator(config, data_dir):
                                          process_count=jax.process_count())
     return _TimedIterator(pipeline.make_train_iterator(
         data_dir, batch_size=batch, crop_size=tuple(config.data.crop_size),
-        seed=int(config.seed), split=config.data.train_split))
+        seed=int(config.seed), split=config.data.train_split,
+        folds=tuple(config.data.folds) or None))
+
+
+# Checkpoints kept for choosing on the validation fold: about this many over the run.
+SELECTION_CHECKPOINTS = 4
+SELECTION_SECONDS = 30.0  # reserved for scoring them (about 5 s each at the demo's size)
 
 
 def train_within(config, workdir, data_dir, *, seconds: float, plan: Plan, say) -> dict:
@@ -139,6 +146,9 @@ def train_within(config, workdir, data_dir, *, seconds: float, plan: Plan, say) 
     fitted = plan.probe_steps + 0.9 * left / per_step if per_step > 0 else plan.min_steps
     steps = int(min(plan.max_steps, max(plan.min_steps, fitted)))
     say(f"training: {per_step:.2f} s/step here, {steps} steps fit the budget")
+    if plan.select:  # candidates for the validation fold, spread over the run
+        config.train.checkpoint_every = max(1, -(-steps // SELECTION_CHECKPOINTS))
+        config.train.keep_checkpoints = SELECTION_CHECKPOINTS + 2
     write_json(pathlib.Path(workdir) / "demo_plan.json", {
         "budget_seconds": seconds, "probe_steps": plan.probe_steps, "seconds_per_step": per_step,
         "first_step_seconds": first_step, "steps": steps})
@@ -208,15 +218,24 @@ def _refiner_start(config, *, say, backbone="learned", backbone_checkpoint=None)
             f"{data.get('num_examples', '?')} synthetic scenes of seed {data.get('seed', '?')})")
 
 
-def infer_held_out(workdir, data_dir, out: pathlib.Path, *, count: int):
-    """`drjax infer` (the data set's backbone and camera) on `count` held-out pairs."""
+def _pretrained_folder(config) -> pathlib.Path | None:
+    """The weights folder config.train.init_from names (None: random weights or a workdir)."""
+    from drjax.models import pretrained
+
+    init_from = str(config.train.get("init_from") or "")
+    return pretrained.resolve(init_from) if init_from else None
+
+
+def infer_held_out(workdir, data_dir, out: pathlib.Path, *, count: int, refiner=None):
+    """`drjax infer` (the data set's backbone and camera) on `count` held-out pairs with the
+    `refiner` (default: the latest checkpoint of `workdir`)."""
     from drjax import checkpoints, infer
     from drjax.backbones import make_backbone
     from drjax.geometry import Calibration
 
     cameras = _held_out_pairs(data_dir, out / "input", count)
     camera = cameras[0]  # the synthetic world has one camera
-    model, params, _ = checkpoints.load_for_inference(workdir)
+    model, params, _ = checkpoints.load_for_inference(refiner or workdir)
     pairs, skipped = infer.match_pairs(str(out / "input" / "left" / "*.png"),
                                        str(out / "input" / "right" / "*.png"))
     record = checkpoints.read_backbone_record(workdir) or {}
@@ -232,9 +251,10 @@ def infer_held_out(workdir, data_dir, out: pathlib.Path, *, count: int):
     )
 
 
-def evaluate_held_out(workdir, data_dir, out: pathlib.Path, *, label: str, progress: bool
-                      ) -> dict[str, Any]:
-    """One pass over the held-out split: Table 1, the quadratic-error plot and shading images."""
+def evaluate_held_out(workdir, data_dir, out: pathlib.Path, *, label: str, progress: bool,
+                      refiner=None) -> dict[str, Any]:
+    """One pass over the held-out split: Table 1, the quadratic-error plot and shading images,
+    of the `refiner` (default: the latest checkpoint of `workdir`)."""
     from drjax import evaluate
     from drjax.experiments import _common, analysis
 
@@ -244,9 +264,9 @@ def evaluate_held_out(workdir, data_dir, out: pathlib.Path, *, label: str, progr
         pool(example, prediction, mask)
         rows(example, prediction, mask)
 
-    result = _common.evaluate_checkpoint(workdir, data_dir, split="test", on_image=both,
-                                         progress=progress)
-    network_off = evaluate_network_off(workdir, data_dir, out, progress=progress)
+    result = _common.evaluate_checkpoint(refiner or workdir, data_dir, split="test",
+                                         on_image=both, progress=progress)
+    network_off = evaluate_network_off(refiner or workdir, data_dir, out, progress=progress)
     result.summary["network_off"] = network_off["refined"]
     before = evaluate_before_fine_tuning(workdir, data_dir, out, progress=progress)
     if before is not None:
@@ -316,6 +336,7 @@ def run_demo(
     backbone: str = "learned",
     backbone_checkpoint: str | None = None,
     from_scratch: bool = False,
+    select: bool | None = None,
     progress: bool = True,
     say: Callable[[str], None] = lambda text: print(text, file=sys.stderr),
 ) -> dict[str, Any]:
@@ -331,8 +352,12 @@ def run_demo(
       backbone: "learned" (drjax's stereo network) or "sgbm".
       backbone_checkpoint: the learned backbone's weights (None = the shipped ones).
       from_scratch: train the refiner from random weights (config.train.init_from="").
+      select: train on all folds of the training split but one and keep, of the pretrained
+        refiner and the run's checkpoints, the one with the lowest depth error on that fold
+        (drjax.selection); None = when fine-tuning a pretrained refiner (a weights folder).
     """
-    from drjax import checkpoints, evaluate
+    from drjax import checkpoints, evaluate, selection
+    from drjax.data import pipeline
     from drjax.experiments import _common
 
     started = time.perf_counter()
@@ -345,7 +370,12 @@ def run_demo(
                                + (["train.init_from="] if from_scratch else []) + list(overrides))
     start_from = _refiner_start(base, say=say, backbone=backbone,
                                 backbone_checkpoint=backbone_checkpoint)
+    pretrained_folder = _pretrained_folder(base)
+    select = pretrained_folder is not None if select is None else bool(select)
     plan = make_plan(minutes, smoke=smoke, config=base)
+    if select:  # scoring the candidates on the validation fold takes seconds each
+        plan = dataclasses.replace(plan, select=True, reserve_seconds=plan.reserve_seconds + (
+            0 if smoke else SELECTION_SECONDS))
     timer = _common.Timer(out)
     label = {"learned": "learned (DrStereo)", "sgbm": "SGBM"}[backbone]
     options = {"checkpoint": backbone_checkpoint} if backbone == "learned" else {}
@@ -362,18 +392,37 @@ def run_demo(
             height=plan.height, width=plan.width, seed=int(base.seed),
             backbone=backbone, backbone_options=options)
     workdir = out / "runs" / "multiplicative"
+    if select:
+        folds, validation_fold = selection.validation_split(
+            pipeline.dataset_info(data_dir).get("num_folds", 1))
+        base.data.folds = folds
     with timer.stage("train"):
         seconds = minutes * 60 - (time.perf_counter() - started) - plan.reserve_seconds
         say(f"[2/4] training the refiner for about {max(seconds, 0) / 60:.1f} min")
         train_within(base, workdir, data_dir, seconds=seconds, plan=plan, say=say)
+    refiner, chosen_line = workdir, None
+    if select:
+        with timer.stage("select"):
+            scores = selection.score_candidates(workdir, data_dir, fold=validation_fold,
+                                                pretrained=pretrained_folder, progress=progress)
+            choice = selection.choose(scores)
+            refiner = selection.selected_refiner(workdir, choice, pretrained=pretrained_folder,
+                                                 out_dir=out / "runs" / "selected")
+            chosen_line = selection.describe(scores, choice, fold=validation_fold)
+            say(f"      {chosen_line}")
+            evaluate.write_json(workdir / selection.SELECTION_NAME, {
+                "fold": validation_fold, "train_folds": list(folds), "candidates": scores,
+                "chosen": choice, "refiner": str(refiner)})
     with timer.stage("evaluate"):
         say("[3/4] evaluating the held-out split")
-        evaluation = evaluate_held_out(workdir, data_dir, out, label=label, progress=progress)
+        evaluation = evaluate_held_out(workdir, data_dir, out, label=label, progress=progress,
+                                       refiner=refiner)
         network_off = evaluation["network_off"]
         clamp = checkpoints.read_config(workdir).model.get("max_input_depth")
     with timer.stage("infer"):
         say(f"[4/4] drjax infer on {plan.infer_pairs} held-out pairs")
-        report = infer_held_out(workdir, data_dir, out / "infer", count=plan.infer_pairs)
+        report = infer_held_out(workdir, data_dir, out / "infer", count=plan.infer_pairs,
+                                refiner=refiner)
     summary = evaluation["summary"]
     rows = {label: summary}
     off_label = (f"{label}, clamp at {clamp:g} m only" if clamp is not None
@@ -401,12 +450,14 @@ def run_demo(
         tuned = evaluate.relative_change(before, summary["refined"]["depth_error"])
         lines.append(f"(Third row: the pretrained refiner before this run's fine-tuning, depth "
                      f"error {before:.3f} m; the fine-tuning changes it by {tuned * 100:+.1f} %.)")
+    if chosen_line:
+        lines.append(f"(First row: the refiner chosen on the {chosen_line}.)")
     lines += [
         "",
         f"Refiner: {start_from}.",
         f"drjax demo finished in {elapsed / 60:.1f} min. Everything is under {out}:",
         f"  data set        {data_dir}",
-        f"  checkpoint      {workdir}   (drjax infer --checkpoint {workdir} ...)",
+        f"  checkpoint      {refiner}   (drjax infer --checkpoint {refiner} ...)",
         f"  metrics         {evaluation['written']['eval'].get('metrics', out / 'eval')}",
         f"  table           {out / 'eval' / 'table.md'}",
         f"  quadratic plot  {evaluation['written']['quadratic']['png']}",
@@ -417,4 +468,4 @@ def run_demo(
     ]
     return {"summary": summary, "table": table, "text": "\n".join(lines), "out": out,
             "seconds": elapsed, "infer": report, "quadratic": evaluation["quadratic"],
-            "refiner_start": start_from}
+            "refiner_start": start_from, "refiner": refiner, "selection": chosen_line}

@@ -126,11 +126,68 @@ def test_smoke_demo_on_the_learned_backbone_reports_network_off(tmp_path, capsys
         "| learned (DrStereo), pretrained refiner before fine-tuning |"))
     before = json.loads((out / "eval" / "before_fine_tuning.json").read_text())
     assert metrics["before_fine_tuning"] == pytest.approx(before["refined"], rel=1e-6)
-    assert before["refined"] != pytest.approx(metrics["refined"], rel=1e-6)  # it was trained
     assert f"{before['refined']['depth_error']:.3f}" == before_row.split("|")[2].strip()
     assert "Third row: the pretrained refiner before this run's fine-tuning" in printed
+
+    # Fine-tuning a pretrained refiner holds out the training split's last fold and keeps, of
+    # the pretrained weights (step 0) and the run's checkpoints, the best on that fold.
+    workdir = out / "runs" / "multiplicative"
+    assert config["data"]["folds"] == [0, 1, 2, 3]
+    chosen = json.loads((workdir / "selection.json").read_text())
+    steps = [c["step"] for c in chosen["candidates"]]
+    assert chosen["fold"] == 4 and steps[0] == 0 and len(steps) >= 3
+    assert steps[1:] == sorted(steps[1:]) and steps[-1] == json.loads(
+        (workdir / "final_metrics.json").read_text())["step"]
+    assert chosen["chosen"]["depth_error"] == min(c["depth_error"] for c in chosen["candidates"])
+    assert f"chosen: {'pretrained' if chosen['chosen']['step'] == 0 else 'step %d' % chosen['chosen']['step']}" in printed
+    if chosen["chosen"]["step"] == 0:
+        assert chosen["refiner"] == str(refiner)
+        assert before["refined"] == pytest.approx(metrics["refined"], rel=1e-6)
+    else:
+        assert before["refined"] != pytest.approx(metrics["refined"], rel=1e-6)  # it was trained
+    assert f"checkpoint      {chosen['refiner']}" in printed
+    # The chosen refiner, scored again on the validation fold, gives the recorded number.
+    rescored = _common.evaluate_checkpoint(chosen["refiner"], chosen_data(out), split="train",
+                                           folds=(4,), progress=False)
+    assert rescored.summary["refined"]["depth_error"] == pytest.approx(
+        chosen["chosen"]["depth_error"], rel=1e-5)
+    # A checkpoint between the first and the last is written as a weights folder of its step.
+    from drjax import checkpoints, selection
+
+    middle = steps[2] if len(steps) > 3 else steps[1]
+    folder = selection.selected_refiner(workdir, {"step": middle}, pretrained=refiner,
+                                        out_dir=tmp_path / "selected")
+    params, _ = checkpoints.restore_params(workdir, step=middle)
+    _, loaded, _ = checkpoints.load_for_inference(folder)
+    assert np.allclose(np.asarray(loaded["UNet_0"]["residual_head"]["kernel"]),
+                       np.asarray(params["UNet_0"]["residual_head"]["kernel"]))
+    assert json.loads((folder / "manifest.json").read_text())["steps"] == middle
     for depth in (out / "infer" / "output").glob("*.backbone.npy"):
         assert np.isfinite(np.load(depth)).all()
+
+
+def chosen_data(out):
+    return json.loads(next((out / "data").glob("synthetic-learned/" + _common.PREPARED_MARKER)
+                           ).read_text())["path"]
+
+
+def test_choosing_on_the_validation_fold():
+    from drjax import selection
+
+    assert selection.validation_split(5) == ((0, 1, 2, 3), 4)
+    with pytest.raises(ConfigError, match="needs >= 2 folds, the data set has 1"):
+        selection.validation_split(1)
+    scores = [{"step": 0, "depth_error": 2.0, "num_images": 32},
+              {"step": 100, "depth_error": 1.9, "num_images": 32},
+              {"step": 200, "depth_error": float("nan"), "num_images": 32},
+              {"step": 300, "depth_error": 1.9, "num_images": 32}]
+    assert selection.choose(scores)["step"] == 100  # a tie goes to the fewer steps
+    assert selection.choose(scores[:1])["step"] == 0
+    with pytest.raises(ConfigError, match="no candidate has a finite"):
+        selection.choose(scores[2:3])
+    line = selection.describe(scores[:2], scores[1], fold=4)
+    assert line.startswith("validation fold 4 of the training split (32 pairs")
+    assert "pretrained 2.000 m, step 100 1.900 m; chosen: step 100" in line
 
 
 def test_demo_refuses_an_unknown_backbone_and_a_checkpoint_for_sgbm(tmp_path):

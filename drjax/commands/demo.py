@@ -22,6 +22,10 @@ def configure(parser):
     parser.add_argument("--from-scratch", action="store_true",
                         help="train the refiner from random weights instead of fine-tuning the "
                         "pretrained refiner drjax ships (config.train.init_from)")
+    parser.add_argument("--no-select", action="store_true",
+                        help="fine-tune on the whole training split and keep the last step, "
+                        "instead of holding out one fold and keeping, of the pretrained refiner "
+                        "and the run's checkpoints, the best on it")
     parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                         help="config override, e.g. --override train.batch_size=4 (repeatable)")
     parser.add_argument("--smoke", action="store_true",
@@ -34,6 +38,7 @@ def run(args) -> int:
     result = demo.run_demo(args.out, minutes=args.minutes, smoke=args.smoke, config=args.config,
                            overrides=args.override, backbone=args.backbone,
                            backbone_checkpoint=args.backbone_checkpoint,
-                           from_scratch=args.from_scratch)
+                           from_scratch=args.from_scratch,
+                           select=False if args.no_select else None)
     print(result["text"])
     return 0

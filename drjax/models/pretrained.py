@@ -86,8 +86,10 @@ def load_for_inference(folder):
     return build_model(manifest["model"]), params, config
 
 
-def package(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
-    """Writes the latest checkpoint of a refiner training `workdir` as a weights folder, with
+def package(workdir, out_dir, *, extra: dict | None = None, step: int | None = None
+            ) -> pathlib.Path:
+    """Writes the latest checkpoint (or the kept one of `step`) of a refiner training `workdir`
+    as a weights folder, with
     its config, the backbone it was trained on (backbone.json) and `extra` in the manifest
     (with extra["init_from"], the stage it was fine-tuned from, also total_steps)."""
     from drjax import checkpoints, tasks
@@ -96,8 +98,8 @@ def package(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
     if tasks.task_name(saved) != "refiner":
         raise CheckpointError(f"{workdir}: holds a checkpoint of task "
                               f"{tasks.task_name(saved)!r}, not a refiner")
-    params, _ = checkpoints.restore_params(workdir)
-    step = checkpoints.latest_step(workdir)
+    params, _ = checkpoints.restore_params(workdir, step=step)
+    step = checkpoints.latest_step(workdir) if step is None else int(step)
     manifest = {
         "architecture": ARCHITECTURE, "model": saved.model.to_dict(), "config": saved.to_dict(),
         "backbone": checkpoints.read_backbone_record(workdir), "steps": step,
