@@ -25,6 +25,11 @@ stage-11 backbone: 1.957 -> 2.010 m on seed 3, 1.732 -> 1.764 m on seed 4) and o
 split (1.996 -> 2.043 m): the pretrained refiner has seen 1920 training pairs through this
 backbone (and 1920 others through earlier ones), and the demo's 160 now cost it more than they
 add. No other rate has been tried on this pair.
+
+Since 2026-12-17 the demo no longer keeps the last step blindly (`drjax.selection`): it trains
+on folds 0-3 of its training split, keeps a checkpoint every quarter of the run, and scores
+them and the pretrained refiner itself on fold 4 (32 pairs it never trained on); the lowest
+mean depth error is the demo's refiner. `drjax demo --no-select` restores the old behaviour.
 `drjax demo --from-scratch` trains configs/synthetic_paper.py from random weights.
 """
 

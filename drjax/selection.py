@@ -53,6 +53,11 @@ def score_candidates(workdir, data_dir, *, fold: int, pretrained: pathlib.Path |
     from drjax.train import build_model
 
     config = checkpoints.read_config(workdir)
+    trained_on = tuple(config.data.folds)
+    if not trained_on or int(fold) in trained_on:
+        raise ConfigError(f"{workdir}: its run trained on fold {fold} "
+                          f"(folds {list(trained_on) or 'all'}), so that fold cannot choose "
+                          "among its checkpoints; use another output folder or --no-select")
     model = build_model(config)
 
     def score(params) -> dict:

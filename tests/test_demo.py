@@ -162,6 +162,9 @@ def test_smoke_demo_on_the_learned_backbone_reports_network_off(tmp_path, capsys
     assert np.allclose(np.asarray(loaded["UNet_0"]["residual_head"]["kernel"]),
                        np.asarray(params["UNet_0"]["residual_head"]["kernel"]))
     assert json.loads((folder / "manifest.json").read_text())["steps"] == middle
+    # A run that trained on the validation fold cannot be chosen on it.
+    with pytest.raises(ConfigError, match="trained on fold 3"):
+        selection.score_candidates(workdir, chosen_data(out), fold=3, pretrained=None)
     for depth in (out / "infer" / "output").glob("*.backbone.npy"):
         assert np.isfinite(np.load(depth)).all()
 
