@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the learned-backbone weights drjax ships (drjax/backbones/weights/) from nothing,
-# in eleven stages (none on the demo's scenes, seed 0):
+# in twelve stages (none on the demo's scenes, seed 0):
 #   1. configs/backbone_synthetic.py: DrStereo from random init, 9000 steps on 1000 pairs;
 #   2. configs/backbone_synthetic_finetune.py: from stage 1's weights, 6000 steps on 2000 pairs;
 #   3. the same config on 4000 pairs, 2000 steps at peak 2.5e-4;
@@ -15,7 +15,9 @@
 #      steps at 2.5e-4 on 8000 new pairs of seed 8;
 #  10. configs/backbone_synthetic_context_2.py: 3000 steps at 1e-4 on stage 9's pairs, reshuffled;
 #  11. configs/backbone_synthetic_out_of_view.py: 4500 steps at 1.5e-4 on 8000 new pairs of seed
-#      10, the out-of-view pixels weighted 3x.
+#      10, the out-of-view pixels weighted 3x;
+#  12. stage 11 grown with a stacked second hourglass (configs/backbone_synthetic_stacked.py),
+#      6000 steps at 2.5e-4 on 8000 new pairs of seed 12.
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Interrupted? Run the same command again: each stage resumes from its latest
@@ -58,12 +60,15 @@ drjax train --config configs/backbone_synthetic_context_2.py --workdir "$workdir
   --config.train.init_from="$workdir/stage9" --config.data.dir="$workdir/stage9-data"
 fresh_scenes "$workdir/stage11-data" 10
 drjax train --config configs/backbone_synthetic_out_of_view.py --workdir "$workdir/stage11" \
-  --config.train.init_from="$workdir/stage10" --config.data.dir="$workdir/stage11-data" "$@"
+  --config.train.init_from="$workdir/stage10" --config.data.dir="$workdir/stage11-data"
+fresh_scenes "$workdir/stage12-data" 12
+drjax train --config configs/backbone_synthetic_stacked.py --workdir "$workdir/stage12" \
+  --config.train.init_from="$workdir/stage11" --config.data.dir="$workdir/stage12-data" "$@"
 trained=$(( $(date +%s) - started ))
 middlebury=()
 if [ -d ../shared/data/middlebury-v2 ]; then middlebury=(--middlebury ../shared/data/middlebury-v2); fi
-drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage11" \
+drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage12" \
   "${middlebury[@]}"
-drjax backbone package --workdir "$workdir/stage11" --out "$out" \
+drjax backbone package --workdir "$workdir/stage12" --out "$out" \
   --evaluation "$workdir/evaluation/backbone_eval.json" --wall-seconds "$trained" \
   --command "bash launch/train_backbone.sh $workdir $*"
