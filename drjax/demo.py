@@ -448,8 +448,13 @@ def run_demo(
     if evaluation["before_fine_tuning"] is not None:
         before = evaluation["before_fine_tuning"]["refined"]["depth_error"]
         tuned = evaluate.relative_change(before, summary["refined"]["depth_error"])
+        kept_pretrained = refiner != workdir and pretrained_folder is not None and (
+            pathlib.Path(refiner) == pathlib.Path(pretrained_folder))
+        effect = ("no fine-tuned checkpoint beat it on the validation fold, so the first row is "
+                  "this refiner" if kept_pretrained
+                  else f"the fine-tuning changes it by {tuned * 100:+.1f} %")
         lines.append(f"(Third row: the pretrained refiner before this run's fine-tuning, depth "
-                     f"error {before:.3f} m; the fine-tuning changes it by {tuned * 100:+.1f} %.)")
+                     f"error {before:.3f} m; {effect}.)")
     if chosen_line:
         lines.append(f"(First row: the refiner chosen on the {chosen_line}.)")
     lines += [
