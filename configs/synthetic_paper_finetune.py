@@ -30,6 +30,9 @@ Since 2026-12-17 the demo no longer keeps the last step blindly (`drjax.selectio
 on folds 0-3 of its training split, keeps a checkpoint every quarter of the run, and scores
 them and the pretrained refiner itself on fold 4 (32 pairs it never trained on); the lowest
 mean depth error is the demo's refiner. `drjax demo --no-select` restores the old behaviour.
+With the stage-12 pair (nine-stage refiner) on the validation worlds it kept the pretrained
+refiner on seed 3 (1.874 m; the last step 1.903 m) and step 82 on seed 4 (1.625 m; pretrained
+1.630, last step 1.639 m); on the demo's own split it kept the pretrained refiner (1.908 m).
 `drjax demo --from-scratch` trains configs/synthetic_paper.py from random weights.
 """
 
