@@ -291,8 +291,7 @@ def evaluate_before_fine_tuning(workdir, data_dir, out: pathlib.Path, *, progres
     from drjax.train import build_model
 
     config = checkpoints.read_config(workdir)  # the fine-tuned params are not needed here
-    init_from = config.train.get("init_from")
-    folder = pretrained.resolve(init_from) if init_from else None
+    folder = _pretrained_folder(config)
     if folder is None:
         return None
     params = pretrained.load_params(folder, config.model)
@@ -448,7 +447,7 @@ def run_demo(
     if evaluation["before_fine_tuning"] is not None:
         before = evaluation["before_fine_tuning"]["refined"]["depth_error"]
         tuned = evaluate.relative_change(before, summary["refined"]["depth_error"])
-        kept_pretrained = refiner != workdir and pretrained_folder is not None and (
+        kept_pretrained = pretrained_folder is not None and (
             pathlib.Path(refiner) == pathlib.Path(pretrained_folder))
         effect = ("no fine-tuned checkpoint beat it on the validation fold, so the first row is "
                   "this refiner" if kept_pretrained

@@ -11,7 +11,7 @@ The test split is never looked at to choose.
 from __future__ import annotations
 
 import pathlib
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 from drjax.errors import ConfigError
@@ -42,8 +42,7 @@ def choose(scores: Sequence[dict]) -> dict:
 
 
 def score_candidates(workdir, data_dir, *, fold: int, pretrained: pathlib.Path | None,
-                     progress: bool = False,
-                     evaluate_params: Callable | None = None) -> list[dict[str, Any]]:
+                     progress: bool = False) -> list[dict[str, Any]]:
     """Validation scores of every checkpoint kept in `workdir` and of the `pretrained` weights
     folder it started from (step 0): [{"step", "depth_error" (m), "epe" (px), "num_images"}],
     on fold `fold` of the data set's training split."""
@@ -62,8 +61,7 @@ def score_candidates(workdir, data_dir, *, fold: int, pretrained: pathlib.Path |
 
     def score(params) -> dict:
         examples = pipeline.iterate_examples(str(data_dir), split="train", folds=(fold,))
-        summary = (evaluate_params or evaluate.evaluate)(model, params, examples,
-                                                         progress=progress).summary
+        summary = evaluate.evaluate(model, params, examples, progress=progress).summary
         refined = summary["refined"]
         return {"depth_error": float(refined["depth_error"]), "epe": float(refined["epe"]),
                 "num_images": int(summary["num_images"])}
