@@ -1,8 +1,19 @@
+import atexit
 import os
+import shutil
+import tempfile
 
 # Tests see four CPU devices, so the sharded paths run for real; set before jax is imported.
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Many tests compile the same small programs (a tiny network's train step, its inference) in
+# new jitted functions, and subprocess tests compile them again: one XLA compilation cache for
+# the whole session, removed at exit, lets each program compile once. It changes no result.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _cache = tempfile.mkdtemp(prefix="drjax-tests-xla-cache-")
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
 
 from hypothesis import settings  # noqa: E402
 
