@@ -7,12 +7,16 @@ import tempfile
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # Many tests compile the same small programs (a tiny network's train step, its inference) in
-# new jitted functions, and subprocess tests compile them again: one XLA compilation cache for
-# the whole session, removed at exit, lets each program compile once. It changes no result.
-if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+# new jitted functions, and subprocess tests compile them again: an XLA compilation cache per
+# test process (each xdist worker its own: JAX writes entries without a lock), shared with the
+# processes its tests start and removed at exit, lets each program compile once there. It
+# changes no result; a cache directory the user set is kept.
+_OWN_CACHE = "DRJAX_TESTS_OWN_XLA_CACHE"
+if os.environ.get("JAX_COMPILATION_CACHE_DIR", os.environ.get(_OWN_CACHE)) == os.environ.get(
+        _OWN_CACHE):
     _cache = tempfile.mkdtemp(prefix="drjax-tests-xla-cache-")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = os.environ[_OWN_CACHE] = _cache
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
 
 from hypothesis import settings  # noqa: E402
