@@ -6,21 +6,61 @@ Shared by `drjax backbone package` and `drjax refiner package`; each says how to
 
 from __future__ import annotations
 
+import json
+import os
+import pathlib
 from typing import Callable
 
 from drjax.errors import CheckpointError
 
-# A weights folder's stage record (None: `init_from` is not a weights folder).
-WeightsStage = Callable[[str], "dict | None"]
+# A weights folder's stage record (None: `init_from` is not a weights folder). Given a
+# manifest, the record is built from it instead of from the folder as it is now.
+WeightsStage = Callable[..., "dict | None"]
 # A training workdir's stage record and the init_from of that run ("" or None: random init).
 WorkdirStage = Callable[[str], "tuple[dict, str | None]"]
 
 
+# Beside a workdir's config.json: the manifest of the weights its config.train.init_from named
+# when the run started. "shipped" names whatever weights are shipped at the time, and a run's
+# own weights may be shipped before it is packaged, so the name alone no longer says.
+STARTED_FROM_NAME = "init_from_manifest.json"
+
+
+def record_start(workdir, manifest: dict | None) -> pathlib.Path:
+    """Write `manifest` (of the weights a run fine-tunes from) into `workdir`, atomically; with
+    None (a run from random init or from another workdir) remove any earlier run's record."""
+    path = pathlib.Path(workdir) / STARTED_FROM_NAME
+    if not manifest:
+        path.unlink(missing_ok=True)
+        return path
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text(json.dumps(manifest, indent=1) + "\n")
+    os.replace(temporary, path)
+    return path
+
+
+def started_from(workdir) -> dict | None:
+    """The manifest `record_start` wrote into `workdir`; None when it has none."""
+    path = pathlib.Path(workdir) / STARTED_FROM_NAME
+    if not path.is_file():
+        return None
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise CheckpointError(f"{path}: not a readable manifest ({error})") from None
+    if not isinstance(manifest, dict):
+        raise CheckpointError(f"{path}: not a manifest (a JSON object)")
+    return manifest
+
+
 def follow(init_from, weights_stage: WeightsStage, workdir_stage: WorkdirStage,
-           _seen: tuple[str, ...] = ()) -> dict | None:
+           started: dict | None = None, _seen: tuple[str, ...] = ()) -> dict | None:
     """The record of what a run started from, nesting each earlier stage under "init_from".
 
-    A weights folder ends the chain with its own record; a workdir adds its "steps" to the
+    `started` is the manifest the run saved when it started (`started_from` of its workdir):
+    where there is one, it is the record of the weights `init_from` named, whatever the folder
+    holds now, and each earlier run's own saved manifest is used in turn. A weights folder
+    ends the chain with its own record; a workdir adds its "steps" to the
     "total_steps" of the stage it started from, so "total_steps" counts every stage back to
     random init. None for a run from random init. A chain that comes back to a run it already
     passed raises CheckpointError naming that run.
@@ -28,6 +68,8 @@ def follow(init_from, weights_stage: WeightsStage, workdir_stage: WorkdirStage,
     if not init_from:
         return None
     init_from = str(init_from)
+    if started is not None:
+        return weights_stage(init_from, started)
     record = weights_stage(init_from)
     if record is not None:
         return record
@@ -35,7 +77,8 @@ def follow(init_from, weights_stage: WeightsStage, workdir_stage: WorkdirStage,
         raise CheckpointError(f"{init_from}: config.train.init_from runs in a loop (a run "
                               "starts from one that started from it)")
     stage, earlier = workdir_stage(init_from)
-    previous = follow(earlier, weights_stage, workdir_stage, (*_seen, init_from))
+    previous = follow(earlier, weights_stage, workdir_stage, started_from(init_from),
+                      (*_seen, init_from))
     if previous:
         stage["init_from"] = previous
     stage["total_steps"] = int(stage["steps"] or 0) + int((previous or {}).get("total_steps") or 0)

@@ -25,7 +25,7 @@ import numpy as np
 import optax
 from ml_collections import ConfigDict
 
-from drjax import checkpoints, distributed, tasks
+from drjax import checkpoints, distributed, lineage, tasks
 from drjax.errors import DrjaxError, InputError
 from drjax.metrics_writer import JSONL_NAME, MetricsWriter
 from drjax.optim import learning_rate_schedule, make_optimizer
@@ -235,6 +235,9 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
                 checkpoints.write_backbone_record(workdir, recorded_data)
             # Records logged after the checkpoint we restart from would appear twice.
             _truncate_metrics_log(workdir, latest or 0)
+            if latest is None:
+                lineage.record_start(workdir, config.train.init_from and
+                                     task.init_manifest(config.train.init_from))
         state_sharding = distributed.replicated_sharding(mesh)
         step_fn, step_fn_optimizer = compiled_train_step(config, mesh)
         if latest is not None:

@@ -12,8 +12,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # processes its tests start and removed at exit, lets each program compile once there. It
 # changes no result; a cache directory the user set is kept.
 _OWN_CACHE = "DRJAX_TESTS_OWN_XLA_CACHE"
-if os.environ.get("JAX_COMPILATION_CACHE_DIR", os.environ.get(_OWN_CACHE)) == os.environ.get(
-        _OWN_CACHE):
+# Unset, or set by this file in the process that started this one: ours to make.
+if os.environ.get("JAX_COMPILATION_CACHE_DIR") in (None, os.environ.get(_OWN_CACHE)):
     _cache = tempfile.mkdtemp(prefix="drjax-tests-xla-cache-")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = os.environ[_OWN_CACHE] = _cache

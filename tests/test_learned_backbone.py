@@ -12,7 +12,7 @@ import pytest
 from _tiny_backbone import random_params
 from flax import serialization
 
-from drjax import checkpoints, cli
+from drjax import checkpoints, cli, lineage
 from drjax.backbones import learned, make_backbone
 from drjax.backbones.fill import MIN_DISPARITY
 from drjax.backbones.objectives import (
@@ -622,6 +622,20 @@ def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_
     (tmp_path / "stage2" / "config.json").write_text(json.dumps(saved))
     with pytest.raises(CheckpointError, match="runs in a loop"):
         _previous_stage(str(tmp_path / "stage3"))
+    # A run from "shipped" saved the manifest it started from: the chain reads that one, not
+    # whatever is shipped by the time it is packaged (perhaps that run's own weights).
+    for name, parent, steps in (("stage4", "shipped", 3), ("stage5", tmp_path / "stage4", 2)):
+        (tmp_path / name).mkdir()
+        saved["train"].update(init_from=str(parent), steps=steps)
+        (tmp_path / name / "config.json").write_text(json.dumps(saved))
+    lineage.record_start(tmp_path / "stage4", {**manifest, "made_by": "the stage before",
+                                               "total_steps": 40})
+    chain = _previous_stage(str(tmp_path / "stage5"))
+    assert chain["init_from"]["init_from"]["made_by"] == "the stage before"
+    assert chain["total_steps"] == 2 + 3 + 40
+    assert _previous_stage("shipped", tmp_path / "stage4")["made_by"] == "the stage before"
+    lineage.record_start(tmp_path / "stage4", None)
+    assert lineage.started_from(tmp_path / "stage4") is None
     # The CLI: a run from random init records no previous stage.
     assert cli.main(["backbone", "package", "--workdir", str(trained[0]), "--out",
                      str(tmp_path / "packed"), "--wall-seconds", "12"]) == 0
@@ -708,6 +722,29 @@ def test_weights_grow_a_stacked_aggregation_that_starts_from_their_own_output(tm
     folder = write_tiny_weights(tmp_path / "stacked", model=wanted)
     with pytest.raises(CheckpointError, match="model.stacked_aggregation"):
         backbone_task.pretrained_params(str(folder), manifest["model"])
+
+
+def test_weights_grow_an_edge_refinement_that_starts_from_their_own_output(tmp_path):
+    from _tiny_backbone import TINY_MODEL, write_tiny_weights
+
+    folder = write_tiny_weights(tmp_path / "plain", model=dict(TINY_MODEL))
+    plain_model, plain_params, manifest = learned.load(str(folder))
+    wanted = {**manifest["model"], "edge_refine": True, "edge_refine_width": 4}
+    grown = backbone_task.pretrained_params(str(folder), wanted)
+    assert set(grown) - set(plain_params) == {"edge"}
+    model = backbone_task.build_model(wanted)
+    rng = np.random.default_rng(4)
+    left, right = (jnp.asarray(rng.uniform(size=(1, 40, 72, 3)), jnp.float32) for _ in range(2))
+    grown_out = model.apply({"params": grown}, left, right)["disparity"]
+    plain_out = plain_model.apply({"params": plain_params}, left, right)["disparity"]
+    np.testing.assert_allclose(grown_out, plain_out, atol=1e-5)
+    # The refinement acts at full resolution: its output bias moves every pixel by 2x itself.
+    nudged = jax.tree.map(lambda v: v, grown)
+    nudged["edge"]["Conv_5"]["bias"] = np.full((1,), 1.5, np.float32)
+    moved = model.apply({"params": nudged}, left, right)["disparity"]
+    np.testing.assert_allclose(moved, jnp.maximum(plain_out + 3.0, 0.0), atol=1e-4)
+    with pytest.raises(ConfigError, match="edge_refine_width"):
+        backbone_task.build_model({**wanted, "edge_refine_width": 0})
 
 
 def test_a_training_workdir_grows_into_a_larger_model_as_the_launch_script_asks(trained):

@@ -2,13 +2,14 @@
 (config.train.init_from), the shipped weights, and the errors for wrong or missing weights."""
 
 import json
+import shutil
 
 import jax
 import numpy as np
 import pytest
 
 from _train_fakes import FakeTrainIterator, fake_examples
-from drjax import checkpoints, cli
+from drjax import checkpoints, cli, lineage
 from drjax.configuration import load_config
 from drjax.errors import CheckpointError
 from drjax.models import pretrained
@@ -68,14 +69,20 @@ def test_fine_tuning_starts_from_the_weights_folder(weights, tmp_path):
 
 def test_a_packaged_fine_tuned_run_records_the_stage_it_started_from(weights, tmp_path):
     run, out = weights
-    _train(tmp_path / "stage2", f"--config.train.init_from={out}", "--config.train.steps=2")
+    copy = shutil.copytree(out, tmp_path / "copy")
+    _train(tmp_path / "stage2", f"--config.train.init_from={copy}", "--config.train.steps=2")
+    # The run saved the manifest it started from; weights replaced later do not rewrite it.
+    assert lineage.started_from(tmp_path / "stage2") == json.loads((out / "manifest.json")
+                                                                     .read_text())
+    replaced = json.loads((copy / "manifest.json").read_text())
+    (copy / "manifest.json").write_text(json.dumps({**replaced, "made_by": "replaced later"}))
     _train(tmp_path / "from_run", f"--config.train.init_from={run}", "--config.train.steps=2")
     for workdir in ("stage2", "from_run"):
         assert cli.main(["refiner", "package", "--workdir", str(tmp_path / workdir),
                          "--out", str(tmp_path / f"{workdir}_weights")]) == 0
     stage2 = json.loads((tmp_path / "stage2_weights" / "manifest.json").read_text())
     assert stage2["steps"] == 2
-    assert stage2["init_from"]["from"] == str(out)
+    assert stage2["init_from"]["from"] == str(copy)
     assert stage2["init_from"]["made_by"] == "made by the test"
     assert stage2["init_from"]["steps"] == 6
     assert stage2["total_steps"] == 8 == pretrained.training_steps(stage2)

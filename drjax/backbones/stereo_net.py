@@ -20,6 +20,8 @@ Why this architecture (the fast end of the field, measured for XLA's CPU backend
   image. Pixels whose match is out of view or occluded cannot be matched, only guessed from
   their surroundings, and the dilated refinement sees too little around them to guess from
   (its receptive field spans about 40 px; the U-Net's about 250 px).
+- Optionally a full-resolution edge refinement last (`edge_refine`, EdgeRefinement), guided by
+  the left image and the photometric error of the right image warped by the disparity.
 
 Inputs are rectified pairs of any size: the network pads to a multiple of 32 inside and crops
 its output back. Disparity is in pixels of the input, left view, >= 0.
@@ -210,6 +212,34 @@ class ContextRefinement(nn.Module):
         return 2.0 * residual
 
 
+class EdgeRefinement(nn.Module):
+    """A residual disparity (B, H, W) px at full resolution, where the edges are.
+
+    The other stages end at 1/4 or 1/2 resolution and are upsampled, so a depth discontinuity
+    can land a pixel or two off, and a pixel there that takes the wrong side is off by the
+    whole jump. This stage sees the disparity, the left image and how badly the right image
+    warped by that disparity matches it (cascade residual learning's cue: the error is large
+    exactly where the disparity is wrong) at full resolution, through dilated 3x3 convolutions
+    (receptive field about 35 px). Its last layer starts at zero, so weights trained without it
+    start from exactly their own output.
+    """
+
+    width: int = 16
+
+    @nn.compact
+    def __call__(self, disparity, left, right):
+        guide = jax.lax.stop_gradient(disparity)
+        warped, _ = warp_right_to_left(right, guide)
+        x = jnp.concatenate([disparity[..., None] / 64.0, left - 0.5, jnp.abs(left - warped)],
+                            axis=-1)
+        x = ConvBN(self.width)(x)
+        for dilation in (1, 2, 4, 8, 1):
+            y = nn.Conv(self.width, (3, 3), kernel_dilation=dilation, padding="SAME")(x)
+            x = nn.relu(x + y)
+        residual = nn.Conv(1, (3, 3), padding="SAME", kernel_init=nn.initializers.zeros)(x)
+        return 2.0 * residual[..., 0]
+
+
 class StackedAggregation(nn.Module):
     """A second hourglass at 1/4 over the first one's features and its disparity distribution,
     returning a residual (B, h, w, D) for the cost logits (PSMNet's stacked hourglasses, in 2D).
@@ -246,6 +276,8 @@ class DrStereo(nn.Module):
       context_widths: channels of its levels at 1/2, 1/4, 1/8 and 1/16.
       stacked_aggregation: add a second hourglass (StackedAggregation, hourglass_widths) that
         corrects the first one's cost logits.
+      edge_refine: add the full-resolution EdgeRefinement last.
+      edge_refine_width: channels of that refinement.
     """
 
     max_disparity: int = 192
@@ -257,6 +289,8 @@ class DrStereo(nn.Module):
     context_refine: bool = False
     context_widths: tuple[int, int, int, int] = (16, 24, 32, 48)
     stacked_aggregation: bool = False
+    edge_refine: bool = False
+    edge_refine_width: int = 16
 
     @nn.compact
     def __call__(self, left: jax.Array, right: jax.Array) -> dict[str, jax.Array]:
@@ -313,6 +347,9 @@ class DrStereo(nn.Module):
         if self.context_refine:
             disparity = disparity + ContextRefinement(self.context_widths, name="context")(
                 disparity, left_p, right_p, left_half)
+        if self.edge_refine:
+            disparity = disparity + EdgeRefinement(self.edge_refine_width, name="edge")(
+                disparity, left_p, right_p)
         disparity = jnp.maximum(disparity, 0.0)
         return {
             "disparity": disparity[:, :height, :width],

@@ -172,7 +172,7 @@ def run_package(args) -> pathlib.Path:
         "train_wall_seconds": args.wall_seconds,
         "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None,
     }
-    extra["init_from"] = _previous_stage(config.train.init_from)
+    extra["init_from"] = _previous_stage(config.train.init_from, args.workdir)
     if extra["init_from"]:
         extra["total_steps"] = extra["steps"] + int(extra["init_from"].get("total_steps") or 0)
     if args.evaluation:
@@ -194,20 +194,22 @@ def _read_json(path, flag):
         raise InputError(f"{flag}: not a readable JSON file ({error})", path) from None
 
 
-def _previous_stage(init_from) -> dict | None:
+def _previous_stage(init_from, workdir=None) -> dict | None:
     """What the run being packaged started from (config.train.init_from): for weights
-    ("shipped" or a weights folder) their manifest's provenance, for a training workdir its
+    ("shipped" or a weights folder) their manifest's provenance (the manifest the run in
+    `workdir` saved when it started, where it saved one), for a training workdir its
     config's steps and data and, in turn, what that run started from; None for a run from
     random init. "total_steps" counts every stage back to random init."""
     from drjax import checkpoints, lineage
     from drjax.backbones import learned
     from drjax.tasks.backbone import SHIPPED
 
-    def weights_stage(init_from):
-        folder = learned.WEIGHTS_DIR if init_from == SHIPPED else pathlib.Path(init_from)
-        if not (folder / learned.MANIFEST_NAME).is_file():
-            return None
-        manifest = learned._read_manifest(folder)
+    def weights_stage(init_from, manifest=None):
+        if manifest is None:
+            folder = learned.WEIGHTS_DIR if init_from == SHIPPED else pathlib.Path(init_from)
+            if not (folder / learned.MANIFEST_NAME).is_file():
+                return None
+            manifest = learned._read_manifest(folder)
         keys = ("made_by", "steps", "total_steps", "train_wall_seconds", "data", "data_seed",
                 "heldout", "machine", "init_from")
         return {"weights": init_from, **{k: manifest[k] for k in keys if k in manifest},
@@ -220,7 +222,8 @@ def _previous_stage(init_from) -> dict | None:
                  "data_seed": data_seed(config)}
         return stage, config.train.get("init_from")
 
-    return lineage.follow(init_from, weights_stage, workdir_stage)
+    started = lineage.started_from(workdir) if workdir else None
+    return lineage.follow(init_from, weights_stage, workdir_stage, started)
 
 
 def _weights_name(weights: str) -> str:
@@ -238,7 +241,7 @@ def _trained_seeds(weights: str) -> set[int]:
         return paired.training_seeds(learned._read_manifest(folder))
     config = checkpoints.read_config(folder)
     return paired.training_seeds({"data_seed": data_seed(config),
-                                  "init_from": _previous_stage(config.train.init_from)})
+                                  "init_from": _previous_stage(config.train.init_from, folder)})
 
 
 def run_compare(args) -> dict:

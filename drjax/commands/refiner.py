@@ -38,24 +38,26 @@ def run_package(args) -> pathlib.Path:
         "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None,
     }
     if config.train.get("init_from"):
-        extra["init_from"] = _init_from_record(str(config.train.init_from))
+        extra["init_from"] = _init_from_record(str(config.train.init_from), args.workdir)
     path = pretrained.package(args.workdir, args.out, extra=extra)
     print(f"wrote {path} (params.msgpack, manifest.json)")
     return path
 
 
-def _init_from_record(init_from: str) -> dict:
+def _init_from_record(init_from: str, workdir=None) -> dict:
     """What a fine-tuned run started from: the manifest of a weights folder (so the stages
-    that made shipped weights stay on record), or a training workdir's config and scores and,
+    that made shipped weights stay on record; the one the run in `workdir` saved when it
+    started, where it saved one), or a training workdir's config and scores and,
     in turn, what that run started from. "total_steps" counts every stage."""
     from drjax import checkpoints, lineage
     from drjax.models import pretrained
 
-    def weights_stage(init_from):
-        folder = pretrained.resolve(init_from)
-        if folder is None:
-            return None
-        manifest = pretrained.read_manifest(folder)
+    def weights_stage(init_from, manifest=None):
+        if manifest is None:
+            folder = pretrained.resolve(init_from)
+            if folder is None:
+                return None
+            manifest = pretrained.read_manifest(folder)
         return {"from": init_from, **manifest,
                 "total_steps": manifest.get("total_steps") or manifest.get("steps")}
 
@@ -67,7 +69,8 @@ def _init_from_record(init_from: str) -> dict:
                  "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None}
         return stage, saved.train.get("init_from")
 
-    return lineage.follow(init_from, weights_stage, workdir_stage)
+    started = lineage.started_from(workdir) if workdir else None
+    return lineage.follow(init_from, weights_stage, workdir_stage, started)
 
 
 def run(args) -> int:

@@ -22,7 +22,8 @@ from drjax.errors import CheckpointError, ConfigError
 
 NAME = "backbone"
 MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width",
-              "in_view_channels", "context_refine", "context_widths", "stacked_aggregation")
+              "in_view_channels", "context_refine", "context_widths", "stacked_aggregation",
+              "edge_refine", "edge_refine_width")
 BATCH_KEYS = ("left", "right", "disparity_gt", "depth_gt", "valid", "focal", "baseline", "doffs")
 # A shard's own backbone disparity, scored beside the network when present.
 REFERENCE_KEY = "disparity_backbone"
@@ -57,13 +58,18 @@ def build_model(model_config):
     context = tuple(int(v) for v in values.get("context_widths", DrStereo.context_widths))
     if len(context) != 4 or min(context) <= 0:
         raise ConfigError(f"config.model.context_widths needs 4 positive widths, got {context}")
+    edge_width = int(values.get("edge_refine_width", DrStereo.edge_refine_width))
+    if edge_width <= 0:
+        raise ConfigError(f"config.model.edge_refine_width must be > 0, got {edge_width}")
     return DrStereo(max_disparity=int(max_disparity), feature_widths=features,
                     hourglass_widths=hourglass, refine=bool(values.get("refine", True)),
                     refine_width=refine_width,
                     in_view_channels=bool(values.get("in_view_channels", False)),
                     context_refine=bool(values.get("context_refine", False)),
                     context_widths=context,
-                    stacked_aggregation=bool(values.get("stacked_aggregation", False)))
+                    stacked_aggregation=bool(values.get("stacked_aggregation", False)),
+                    edge_refine=bool(values.get("edge_refine", False)),
+                    edge_refine_width=edge_width)
 
 
 def model_defaults() -> dict:
@@ -221,6 +227,17 @@ def evaluate_heldout(model, params, examples, config) -> dict:
 SHIPPED = "shipped"  # config.train.init_from naming the weights shipped with drjax
 
 
+def init_manifest(init_from) -> dict | None:
+    """The manifest of the backbone weights config.train.init_from names ("shipped" or a weights
+    folder), as it is now; None when it names a training workdir."""
+    from drjax.backbones import learned
+
+    folder = learned.WEIGHTS_DIR if str(init_from) == SHIPPED else pathlib.Path(str(init_from))
+    if not (folder / learned.MANIFEST_NAME).is_file():
+        return None
+    return learned._read_manifest(folder)
+
+
 def pretrained_params(init_from, model_config):
     """The params to fine-tune from when config.train.init_from names backbone weights ("shipped"
     or a weights folder with manifest.json), from drjax.backbones.learned.load, or a training
@@ -265,10 +282,11 @@ def pretrained_params(init_from, model_config):
 # Model keys whose value here adds to a network that weights trained without it can start from,
 # computing exactly the old network's function: new kernel inputs start at zero
 # (in_view_channels), a new module's output layer starts at zero (context_refine,
-# stacked_aggregation). Keys that only shape such an addition (context_widths) may differ when
+# stacked_aggregation, edge_refine). Keys that only shape such an addition (context_widths) may differ when
 # the addition is being made.
-GROWABLE = {"in_view_channels": True, "context_refine": True, "stacked_aggregation": True}
-SHAPES_AN_ADDITION = {"context_widths": "context_refine"}
+GROWABLE = {"in_view_channels": True, "context_refine": True, "stacked_aggregation": True,
+            "edge_refine": True}
+SHAPES_AN_ADDITION = {"context_widths": "context_refine", "edge_refine_width": "edge_refine"}
 
 
 def _grows(key, saved, wanted) -> bool:

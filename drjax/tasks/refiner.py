@@ -48,6 +48,15 @@ def pretrained_params(init_from, model_config):
     return None if folder is None else pretrained.load_params(folder, model_config)
 
 
+def init_manifest(init_from) -> dict | None:
+    """The manifest of the refiner weights config.train.init_from names ("shipped" or a weights
+    folder), as it is now; None when it names a training workdir."""
+    from drjax.models import pretrained
+
+    folder = pretrained.resolve(init_from)
+    return None if folder is None else pretrained.read_manifest(folder)
+
+
 def init_params(model, key, batch):
     return model.init(key, **train_metrics.model_inputs(batch))["params"]
 
