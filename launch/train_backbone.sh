@@ -18,7 +18,7 @@
 #      10, the out-of-view pixels weighted 3x;
 #  12. stage 11 grown with a stacked second hourglass (configs/backbone_synthetic_stacked.py),
 #      6000 steps at 2.5e-4 on 8000 new pairs of seed 12;
-#  13. configs/backbone_synthetic_stage13.py: 6000 more steps at 2e-4 on 8000 new pairs of
+#  13. configs/backbone_synthetic_stage13.py: 4500 more steps at 2e-4 on 8000 new pairs of
 #      seed 14.
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
