@@ -12,6 +12,14 @@ stage 13's 8000 pairs of seed 14 (the lever here is the new module, not new scen
         --height 192 --width 384 --seed 14 --test-fraction 0.02
     drjax train --config configs/backbone_synthetic_edge.py --workdir STAGE14 \\
         --config.train.init_from=STAGE13 --config.data.dir=DATA
+
+How the shipped weights ran (2026-12-17, 2 AMD EPYC cores): 3000 steps in one leg, 11:39-13:00
+UTC, 4895 s (1.3-1.6 s per step; the module adds about 0.4 s to a step of stage 13's 1 s).
+
+Measured against stage 13 with `drjax backbone compare` (600 new pairs of seeds 30 and 31,
+paired per image; the rule, fixed before it ran: D1-3px lower by more than 2 SE, neither EPE
+nor depth error higher by more than 2): D1-3px -0.22 +- 0.07 points (6.36 -> 6.14 %), EPE
+-0.028 +- 0.009 px, depth error -0.055 +- 0.016 m; shipped (docs/BACKBONE.md, "Stage 14").
 """
 
 import backbone_synthetic_stage13
