@@ -666,17 +666,27 @@ def test_weights_without_in_view_channels_grow_into_a_model_with_them(tmp_path):
         backbone_task.pretrained_params(str(folder), TINY_MODEL)
 
 
+def _grow(tmp_path, addition, seed, base=None):
+    """Tiny weights without `addition` (model keys), grown into a model with it: the plain
+    model and params, the grown model and params, and a random pair to run them on."""
+    from _tiny_backbone import TINY_MODEL, write_tiny_weights
+
+    folder = write_tiny_weights(tmp_path / "plain", model={**TINY_MODEL, **(base or {})})
+    plain_model, plain_params, manifest = learned.load(str(folder))
+    wanted = {**manifest["model"], **addition}
+    grown = backbone_task.pretrained_params(str(folder), wanted)
+    rng = np.random.default_rng(seed)
+    left, right = (jnp.asarray(rng.uniform(size=(1, 40, 72, 3)), jnp.float32) for _ in range(2))
+    return (plain_model, plain_params), (backbone_task.build_model(wanted), grown, wanted), (left,
+                                                                                           right)
+
+
 def test_weights_without_the_context_refinement_grow_into_a_model_with_it(tmp_path):
     from _tiny_backbone import TINY_MODEL, write_tiny_weights
 
-    folder = write_tiny_weights(tmp_path / "plain")
-    plain_model, plain_params, _ = learned.load(str(folder))
-    wanted = {**TINY_MODEL, "context_refine": True, "context_widths": [4, 4, 8, 8]}
-    grown = backbone_task.pretrained_params(str(folder), wanted)
+    (plain_model, plain_params), (model, grown, wanted), (left, right) = _grow(
+        tmp_path, {"context_refine": True, "context_widths": [4, 4, 8, 8]}, seed=1)
     assert set(grown) - set(plain_params) == {"context"}
-    model = backbone_task.build_model(wanted)
-    rng = np.random.default_rng(1)
-    left, right = (jnp.asarray(rng.uniform(size=(1, 40, 72, 3)), jnp.float32) for _ in range(2))
     grown_disparity = model.apply({"params": grown}, left, right)["disparity"]
     assert grown_disparity.shape == (1, 40, 72)
     # Its output layer starts at zero: the grown network computes the old one's disparity.
@@ -699,17 +709,12 @@ def test_weights_without_the_context_refinement_grow_into_a_model_with_it(tmp_pa
 
 
 def test_weights_grow_a_stacked_aggregation_that_starts_from_their_own_output(tmp_path):
-    from _tiny_backbone import TINY_MODEL, write_tiny_weights
+    from _tiny_backbone import write_tiny_weights
 
-    folder = write_tiny_weights(tmp_path / "plain", model={**TINY_MODEL, "context_refine": True,
-                                                           "context_widths": [4, 4, 8, 8]})
-    plain_model, plain_params, manifest = learned.load(str(folder))
-    wanted = {**manifest["model"], "stacked_aggregation": True}
-    grown = backbone_task.pretrained_params(str(folder), wanted)
+    (plain_model, plain_params), (model, grown, wanted), (left, right) = _grow(
+        tmp_path, {"stacked_aggregation": True}, seed=3,
+        base={"context_refine": True, "context_widths": [4, 4, 8, 8]})
     assert set(grown) - set(plain_params) == {"stacked"}
-    model = backbone_task.build_model(wanted)
-    rng = np.random.default_rng(3)
-    left, right = (jnp.asarray(rng.uniform(size=(1, 40, 72, 3)), jnp.float32) for _ in range(2))
     grown_out = model.apply({"params": grown}, left, right)
     plain_out = plain_model.apply({"params": plain_params}, left, right)
     np.testing.assert_allclose(grown_out["cost_logits"], plain_out["cost_logits"], atol=1e-4)
@@ -724,20 +729,13 @@ def test_weights_grow_a_stacked_aggregation_that_starts_from_their_own_output(tm
     # Weights that have it do not shrink back into a model without it.
     folder = write_tiny_weights(tmp_path / "stacked", model=wanted)
     with pytest.raises(CheckpointError, match="model.stacked_aggregation"):
-        backbone_task.pretrained_params(str(folder), manifest["model"])
+        backbone_task.pretrained_params(str(folder), {**wanted, "stacked_aggregation": False})
 
 
 def test_weights_grow_an_edge_refinement_that_starts_from_their_own_output(tmp_path):
-    from _tiny_backbone import TINY_MODEL, write_tiny_weights
-
-    folder = write_tiny_weights(tmp_path / "plain", model=dict(TINY_MODEL))
-    plain_model, plain_params, manifest = learned.load(str(folder))
-    wanted = {**manifest["model"], "edge_refine": True, "edge_refine_width": 4}
-    grown = backbone_task.pretrained_params(str(folder), wanted)
+    (plain_model, plain_params), (model, grown, wanted), (left, right) = _grow(
+        tmp_path, {"edge_refine": True, "edge_refine_width": 4}, seed=4)
     assert set(grown) - set(plain_params) == {"edge"}
-    model = backbone_task.build_model(wanted)
-    rng = np.random.default_rng(4)
-    left, right = (jnp.asarray(rng.uniform(size=(1, 40, 72, 3)), jnp.float32) for _ in range(2))
     grown_out = model.apply({"params": grown}, left, right)["disparity"]
     plain_out = plain_model.apply({"params": plain_params}, left, right)["disparity"]
     np.testing.assert_allclose(grown_out, plain_out, atol=1e-5)
