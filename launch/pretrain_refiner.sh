@@ -12,16 +12,17 @@
 #   9. stage 8, the same config: 1200 steps at peak 2.5e-4 on them, from stage 7's weights;
 #  10. drjax prepare: 2400 new scenes of seed 13; stage 9, the same config and steps on them;
 #  11. drjax prepare: 800 new scenes of seed 15; stage 10, the same config, 400 steps on them;
-#  12. drjax refiner package: the weights with their manifest.
-# The shipped refiner's stages saw nine backbones in turn: stages 1-2 the backbone's stage-2
-# weights, stage 3 its stage-5 weights, stages 4-10 its stage-6, 7, 8, 10, 11, 12 and 13 weights
-# (stage 13: the shipped ones; the earlier ones are in git history). This script runs all ten
-# on the backbone installed beside it, so stages 3-7 reuse stage 2's data set (the same scenes
-# through the same backbone); stages 8, 9 and 10 add new scenes.
+#  12. drjax prepare: 800 new scenes of seed 16; stage 11, the same config, 400 steps on them;
+#  13. drjax refiner package: the weights with their manifest.
+# The shipped refiner's stages saw ten backbones in turn: stages 1-2 the backbone's stage-2
+# weights, stage 3 its stage-5 weights, stages 4-11 its stage-6, 7, 8, 10, 11, 12, 13 and 14
+# weights (stage 14: the shipped ones; the earlier ones are in git history). This script runs
+# all eleven on the backbone installed beside it, so stages 3-7 reuse stage 2's data set (the
+# same scenes through the same backbone); stages 8-11 add new scenes.
 # Interrupted? Run the same command again: the data sets are reused and each stage resumes from
 # its latest checkpoint (every 250 steps); a finished stage is skipped.
 #
-#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 10)
+#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 11)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 workdir="${1:-runs/refiner_pretrain}"
@@ -59,7 +60,11 @@ drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/st
 prepare "$workdir/data10" 800 15
 drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage10" \
   --config.data.dir="$workdir/data10" --config.train.init_from="$workdir/stage9" \
+  --config.train.steps=400 --config.train.learning_rate=2.5e-4
+prepare "$workdir/data11" 800 16
+drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage11" \
+  --config.data.dir="$workdir/data11" --config.train.init_from="$workdir/stage10" \
   --config.train.steps=400 --config.train.learning_rate=2.5e-4 "$@"
 trained=$(( $(date +%s) - started ))
-drjax refiner package --workdir "$workdir/stage10" --out "$out" --wall-seconds "$trained" \
+drjax refiner package --workdir "$workdir/stage11" --out "$out" --wall-seconds "$trained" \
   --command "bash launch/pretrain_refiner.sh $workdir $*"
