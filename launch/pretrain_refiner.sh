@@ -49,22 +49,16 @@ for stage in 4 5 6 7; do  # one per new backbone
     --config.data.dir="$workdir/data2" --config.train.init_from="$workdir/stage$((stage - 1))" \
     --config.train.steps=1200 --config.train.learning_rate=2.5e-4
 done
-prepare "$workdir/data8" 2400 11
-drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage8" \
-  --config.data.dir="$workdir/data8" --config.train.init_from="$workdir/stage7" \
-  --config.train.steps=1200 --config.train.learning_rate=2.5e-4
-prepare "$workdir/data9" 2400 13
-drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage9" \
-  --config.data.dir="$workdir/data9" --config.train.init_from="$workdir/stage8" \
-  --config.train.steps=1200 --config.train.learning_rate=2.5e-4
-prepare "$workdir/data10" 800 15
-drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage10" \
-  --config.data.dir="$workdir/data10" --config.train.init_from="$workdir/stage9" \
-  --config.train.steps=400 --config.train.learning_rate=2.5e-4
-prepare "$workdir/data11" 800 16
-drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage11" \
-  --config.data.dir="$workdir/data11" --config.train.init_from="$workdir/stage10" \
-  --config.train.steps=400 --config.train.learning_rate=2.5e-4 "$@"
+new_scenes_stage() {  # STAGE NUM_EXAMPLES SEED STEPS [OVERRIDES]: new scenes, then a fine-tune
+  prepare "$workdir/data$1" "$2" "$3"
+  drjax train --config configs/refiner_pretrain_finetune.py --workdir "$workdir/stage$1" \
+    --config.data.dir="$workdir/data$1" --config.train.init_from="$workdir/stage$(($1 - 1))" \
+    --config.train.steps="$4" --config.train.learning_rate=2.5e-4 "${@:5}"
+}
+new_scenes_stage 8 2400 11 1200
+new_scenes_stage 9 2400 13 1200
+new_scenes_stage 10 800 15 400
+new_scenes_stage 11 800 16 400 "$@"
 trained=$(( $(date +%s) - started ))
 drjax refiner package --workdir "$workdir/stage11" --out "$out" --wall-seconds "$trained" \
   --command "bash launch/pretrain_refiner.sh $workdir $*"

@@ -201,15 +201,13 @@ def _previous_stage(init_from, workdir=None) -> dict | None:
     config's steps and data and, in turn, what that run started from; None for a run from
     random init. "total_steps" counts every stage back to random init."""
     from drjax import checkpoints, lineage
-    from drjax.backbones import learned
-    from drjax.tasks.backbone import SHIPPED
+    from drjax.tasks.backbone import init_manifest
 
     def weights_stage(init_from, manifest=None):
         if manifest is None:
-            folder = learned.WEIGHTS_DIR if init_from == SHIPPED else pathlib.Path(init_from)
-            if not (folder / learned.MANIFEST_NAME).is_file():
-                return None
-            manifest = learned._read_manifest(folder)
+            manifest = init_manifest(init_from)
+        if manifest is None:
+            return None
         keys = ("made_by", "steps", "total_steps", "train_wall_seconds", "data", "data_seed",
                 "heldout", "machine", "init_from")
         return {"weights": init_from, **{k: manifest[k] for k in keys if k in manifest},

@@ -50,14 +50,13 @@ def _init_from_record(init_from: str, workdir=None) -> dict:
     started, where it saved one), or a training workdir's config and scores and,
     in turn, what that run started from. "total_steps" counts every stage."""
     from drjax import checkpoints, lineage
-    from drjax.models import pretrained
+    from drjax.tasks.refiner import init_manifest
 
     def weights_stage(init_from, manifest=None):
         if manifest is None:
-            folder = pretrained.resolve(init_from)
-            if folder is None:
-                return None
-            manifest = pretrained.read_manifest(folder)
+            manifest = init_manifest(init_from)
+        if manifest is None:
+            return None
         return {"from": init_from, **manifest,
                 "total_steps": manifest.get("total_steps") or manifest.get("steps")}
 

@@ -227,15 +227,24 @@ def evaluate_heldout(model, params, examples, config) -> dict:
 SHIPPED = "shipped"  # config.train.init_from naming the weights shipped with drjax
 
 
+def _weights_folder(init_from) -> pathlib.Path | None:
+    """The backbone weights folder config.train.init_from names ("shipped" or a folder with a
+    manifest.json); None when it names anything else (a training workdir)."""
+    from drjax.backbones import learned
+
+    if str(init_from) == SHIPPED:
+        return learned.WEIGHTS_DIR
+    folder = pathlib.Path(str(init_from))
+    return folder if (folder / learned.MANIFEST_NAME).is_file() else None
+
+
 def init_manifest(init_from) -> dict | None:
     """The manifest of the backbone weights config.train.init_from names ("shipped" or a weights
     folder), as it is now; None when it names a training workdir."""
     from drjax.backbones import learned
 
-    folder = learned.WEIGHTS_DIR if str(init_from) == SHIPPED else pathlib.Path(str(init_from))
-    if not (folder / learned.MANIFEST_NAME).is_file():
-        return None
-    return learned._read_manifest(folder)
+    folder = _weights_folder(init_from)
+    return None if folder is None else learned._read_manifest(folder)
 
 
 def pretrained_params(init_from, model_config):
@@ -252,7 +261,7 @@ def pretrained_params(init_from, model_config):
 
     shipped = str(init_from) == SHIPPED
     folder = pathlib.Path(str(init_from))
-    if shipped or (folder / learned.MANIFEST_NAME).is_file():
+    if _weights_folder(init_from) is not None:
         _, params, manifest = learned.load(None if shipped else init_from)
         saved_model = manifest["model"]
         where = learned.WEIGHTS_DIR if shipped else init_from
@@ -282,8 +291,8 @@ def pretrained_params(init_from, model_config):
 # Model keys whose value here adds to a network that weights trained without it can start from,
 # computing exactly the old network's function: new kernel inputs start at zero
 # (in_view_channels), a new module's output layer starts at zero (context_refine,
-# stacked_aggregation, edge_refine). Keys that only shape such an addition (context_widths) may differ when
-# the addition is being made.
+# stacked_aggregation, edge_refine). Keys that only shape such an addition (context_widths,
+# edge_refine_width) may differ when the addition is being made.
 GROWABLE = {"in_view_channels": True, "context_refine": True, "stacked_aggregation": True,
             "edge_refine": True}
 SHAPES_AN_ADDITION = {"context_widths": "context_refine", "edge_refine_width": "edge_refine"}
