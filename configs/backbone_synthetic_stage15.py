@@ -1,0 +1,23 @@
+"""A stage-15 candidate of the DrStereo weights: stage 14 (edge refinement) trained on
+8000 pairs of a scene seed no earlier stage used (17).
+
+Why: stage 14 added the full-resolution edge refinement and trained it on stage 13's scenes;
+its held-out curve was still falling when its cosine ended (D1-3px 5.7 / 4.6 / 4.8 % at steps
+1000 / 2000 / 3000). New scenes let the whole network, the new module with it, keep training
+without seeing the same 8000 pairs a fourth time. Same network, slightly lower peak rate:
+    drjax prepare --source synthetic --backbone sgbm --data-dir DATA --num-examples 8000 \\
+        --height 192 --width 384 --seed 17 --test-fraction 0.02
+    drjax train --config configs/backbone_synthetic_stage15.py --workdir STAGE15 \\
+        --config.train.init_from=STAGE14 --config.data.dir=DATA
+"""
+
+import backbone_synthetic_edge
+
+
+def get_config():
+    config = backbone_synthetic_edge.get_config()
+    config.seed = 17
+    config.train.steps = 3000
+    config.train.learning_rate = 1.5e-4
+    config.train.warmup_steps = 100
+    return config
