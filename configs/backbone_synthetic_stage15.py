@@ -9,6 +9,14 @@ without seeing the same 8000 pairs a fourth time. Same network, slightly lower p
         --height 192 --width 384 --seed 17 --test-fraction 0.02
     drjax train --config configs/backbone_synthetic_stage15.py --workdir STAGE15 \\
         --config.train.init_from=STAGE14 --config.data.dir=DATA
+
+How it ran (2026-12-17, 2 AMD EPYC cores): 3000 steps in one leg, 14:36-15:52 UTC, 4573 s.
+
+Measured against stage 14 with `drjax backbone compare` (600 new pairs of seeds 32 and 33,
+paired per image; the rule, fixed before it ran: D1-3px lower by more than 2 SE, neither EPE
+nor depth error higher by more than 2): D1-3px -0.08 +- 0.07 points (within noise; 6.09 ->
+6.02 %), EPE -0.012 +- 0.008 px, depth error -0.048 +- 0.014 m, D1-1px -0.27 +- 0.09 points.
+Not shipped: stage 14 stays (docs/BACKBONE.md, "Stage 15").
 """
 
 import backbone_synthetic_edge
