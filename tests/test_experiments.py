@@ -117,6 +117,21 @@ def test_ablation_improvement_and_table():
     assert "| Multiplicative (paper) | 25.0 % |" in text
     assert "| Additive (naive) | -10.0 % |" in text
     assert "7 steps" in text
+    assert "the multiplicative residual did better, by 35.0 points" in results._ablation_verdict(
+        report["improvement"])
+    tie = results._ablation_verdict({"multiplicative": 0.02515, "additive": 0.02479})
+    assert "the two residuals did the same to a tenth of a point" in tie
+    assert "additive residual did better, by 1.0 points" in results._ablation_verdict(
+        {"multiplicative": 0.01, "additive": 0.02})
+
+
+def test_results_name_the_backbone_weights_a_data_set_was_prepared_with():
+    assert results._weights_text({"backbone": "sgbm"}) == ""
+    shipped = {"backbone": "learned", "backbone_weights": "5c6d08e66c16d029",
+               "backbone_checkpoint": None}
+    assert results._weights_text(shipped) == " (weights 5c6d08e66c16d029, the shipped ones)"
+    assert results._weights_text({**shipped, "backbone_checkpoint": "runs/bb"}) == (
+        " (weights 5c6d08e66c16d029, from runs/bb)")
 
 
 def test_crosscal_markdown_names_both_cameras():

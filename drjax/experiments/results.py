@@ -148,6 +148,7 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
         "config_name": _shown_path(_common.config_path(setup.config)),
         "data": setup.synthetic_options() if not setup.data_dir else {"data_dir": setup.data_dir},
         "label": _common.backbone_label(setup.data()),
+        "backbone_weights": _weights_text(_dataset_info(setup.data())),
         "splits": _splits(setup.data()),
         "onestep_md": ((setup.out / "onestep" / "onestep.md").read_text()
                        if (setup.out / "onestep" / "onestep.md").is_file() else None),
@@ -220,6 +221,21 @@ def _describe_data(data: Mapping[str, Any]) -> str:
         return f"the prepared data set {data['data_dir']}"
     return (f"the synthetic world, {data['num_examples']} pairs of {data['height']}×"
             f"{data['width']} px (seed {data['seed']}; default camera f 720 px, b 0.54 m)")
+
+
+def _dataset_info(data_dir) -> dict:
+    from drjax.data import pipeline
+
+    return dict(pipeline.dataset_info(str(data_dir)))
+
+
+def _weights_text(info: Mapping[str, Any]) -> str:
+    """Which weights a prepared data set's learned backbone ran with ("" for one without)."""
+    weights = info.get("backbone_weights")
+    if not weights:
+        return ""
+    checkpoint = info.get("backbone_checkpoint")
+    return f" (weights {weights}, " + (f"from {checkpoint})" if checkpoint else "the shipped ones)")
 
 
 def _percent(value: float) -> str:
@@ -308,7 +324,8 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         "Times are wall-clock seconds on that machine; other jobs beside it make them longer.",
         "",
         "## Setup", "",
-        f"- Data: {_describe_data(data)}, backbone {label}; split as `drjax prepare` wrote it: "
+        f"- Data: {_describe_data(data)}, backbone "
+        f"{label}{ctx.get('backbone_weights', '')}; split as `drjax prepare` wrote it: "
         + ", ".join(f"{n} {name}" for name, n in ctx["splits"].items()) + " pairs.",
         f"- Model and training: `{ctx['config_name']}` with features {tuple(cfg.model.features)}, "
         f"extra inputs {tuple(cfg.model.extra_inputs) or 'none (the paper)'}, input-depth clamp "
@@ -418,7 +435,6 @@ def _validity_lines(split, label) -> list[str]:
 
 def _ablation_section(ablation, label) -> list[str]:
     improvement = ablation["improvement"]
-    winner = max(improvement, key=improvement.get)
     budget = ablation["budget"]["multiplicative"]
     return [
         f"Relative improvement in depth error over {label} (higher is better), same budget "
@@ -428,9 +444,19 @@ def _ablation_section(ablation, label) -> list[str]:
         f"| Multiplicative (paper) | {100 * improvement['multiplicative']:.1f} % |",
         f"| Additive (naive) | {100 * improvement['additive']:.1f} % |", "",
         evaluate.markdown_table({f"{label}, {m}": s for m, s in ablation["summaries"].items()}),
-        f"Here the {winner} residual did better (paper: multiplicative better everywhere, "
-        "e.g. 39.7 % vs 33.9 % with LEAStereo).", "", "![ablation](results/ablation.png)", "",
+        _ablation_verdict(improvement), "", "![ablation](results/ablation.png)", "",
     ]
+
+
+def _ablation_verdict(improvement) -> str:
+    """Which residual did better, by how many points; a margin the table's one decimal cannot
+    show is a tie (one training seed cannot tell such a margin from noise)."""
+    paper = "(paper: multiplicative better everywhere, e.g. 39.7 % vs 33.9 % with LEAStereo)"
+    margin = 100 * (improvement["multiplicative"] - improvement["additive"])
+    if abs(margin) < 0.05:
+        return f"Here the two residuals did the same to a tenth of a point {paper}."
+    winner = "multiplicative" if margin > 0 else "additive"
+    return f"Here the {winner} residual did better, by {abs(margin):.1f} points {paper}."
 
 
 def cross_lines(cross) -> list[str]:
