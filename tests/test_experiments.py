@@ -294,3 +294,19 @@ def test_the_results_include_table_3_only_where_they_can_fine_tune_the_learned_b
     assert not results.runs_one_step(setup(backbone="sgbm"))
     assert not results.runs_one_step(setup(backbone="learned", data_dir=str(tmp_path)))
     assert not results.runs_one_step(setup(backbone="learned", checkpoint=str(tmp_path)))
+
+
+def test_a_prepared_folder_named_by_another_path_is_the_same_data_set(tmp_path, monkeypatch):
+    from drjax.experiments import _common
+
+    (tmp_path / "runs" / "bb").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path)
+    recorded = {"source": "synthetic", "backbone": "learned", "seed": 0,
+                "backbone_options": {"checkpoint": str(tmp_path / "runs" / "bb")}}
+    relative = {**recorded, "backbone_options": {"checkpoint": "runs/bb"}}
+    assert _common.same_options(recorded, relative)
+    assert _common.same_options({**recorded, "root": "runs"},
+                                {**recorded, "root": str(tmp_path / "runs")})
+    assert not _common.same_options(recorded, {**relative, "seed": 1})
+    assert not _common.same_options(recorded,
+                                    {**recorded, "backbone_options": {"checkpoint": "runs"}})

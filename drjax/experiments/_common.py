@@ -65,7 +65,7 @@ def prepare_once(data_dir: os.PathLike | str, *, source: str = "synthetic", **op
     wanted = {"source": source, **{k: _jsonable(v) for k, v in options.items()}}
     if marker.is_file():
         recorded = json.loads(marker.read_text())
-        if recorded["options"] != wanted:
+        if not same_options(recorded["options"], wanted):
             raise InputError(f"holds a data set prepared with {recorded['options']}, not "
                              f"{wanted}; use another --out", data_dir)
         _require_same_backbone_weights(recorded["path"], options, data_dir)
@@ -75,6 +75,24 @@ def prepare_once(data_dir: os.PathLike | str, *, source: str = "synthetic", **op
 
     write_json(marker, {"options": wanted, "path": str(path)})
     return str(path)
+
+
+def same_options(recorded: dict, wanted: dict) -> bool:
+    """Whether a marker's options ask for the same data set: a backbone checkpoint or a source
+    root named by another path to the same folder (relative or absolute) is the same; the
+    weights in it are checked apart (`_require_same_backbone_weights`)."""
+    return _with_real_paths(recorded) == _with_real_paths(wanted)
+
+
+def _with_real_paths(options: dict) -> dict:
+    def real(path):
+        return os.path.realpath(path) if isinstance(path, str) and path else path
+
+    options = {**options, "root": real(options.get("root"))}
+    backbone = options.get("backbone_options")
+    if isinstance(backbone, dict) and "checkpoint" in backbone:
+        options["backbone_options"] = {**backbone, "checkpoint": real(backbone["checkpoint"])}
+    return options
 
 
 def _require_same_backbone_weights(path, options, data_dir) -> None:
