@@ -676,9 +676,8 @@ def _grow(tmp_path, addition, seed, base=None):
     wanted = {**manifest["model"], **addition}
     grown = backbone_task.pretrained_params(str(folder), wanted)
     rng = np.random.default_rng(seed)
-    left, right = (jnp.asarray(rng.uniform(size=(1, 40, 72, 3)), jnp.float32) for _ in range(2))
-    return (plain_model, plain_params), (backbone_task.build_model(wanted), grown, wanted), (left,
-                                                                                           right)
+    pair = tuple(jnp.asarray(rng.uniform(size=(1, 40, 72, 3)), jnp.float32) for _ in range(2))
+    return (plain_model, plain_params), (backbone_task.build_model(wanted), grown, wanted), pair
 
 
 def test_weights_without_the_context_refinement_grow_into_a_model_with_it(tmp_path):

@@ -210,10 +210,14 @@ def _shown_path(path: pathlib.Path) -> str:
         return str(path)
 
 
-def _splits(data_dir) -> dict[str, int]:
+def _dataset_info(data_dir) -> dict:
     from drjax.data import pipeline
 
-    return dict(sorted(pipeline.dataset_info(str(data_dir))["splits"].items()))
+    return dict(pipeline.dataset_info(str(data_dir)))
+
+
+def _splits(data_dir) -> dict[str, int]:
+    return dict(sorted(_dataset_info(data_dir)["splits"].items()))
 
 
 def _describe_data(data: Mapping[str, Any]) -> str:
@@ -221,12 +225,6 @@ def _describe_data(data: Mapping[str, Any]) -> str:
         return f"the prepared data set {data['data_dir']}"
     return (f"the synthetic world, {data['num_examples']} pairs of {data['height']}×"
             f"{data['width']} px (seed {data['seed']}; default camera f 720 px, b 0.54 m)")
-
-
-def _dataset_info(data_dir) -> dict:
-    from drjax.data import pipeline
-
-    return dict(pipeline.dataset_info(str(data_dir)))
 
 
 def _weights_text(info: Mapping[str, Any]) -> str:
