@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the learned-backbone weights drjax ships (drjax/backbones/weights/) from nothing,
-# in fourteen stages (none on the demo's scenes, seed 0):
+# in fifteen stages (none on the demo's scenes, seed 0):
 #   1. configs/backbone_synthetic.py: DrStereo from random init, 9000 steps on 1000 pairs;
 #   2. configs/backbone_synthetic_finetune.py: from stage 1's weights, 6000 steps on 2000 pairs;
 #   3. the same config on 4000 pairs, 2000 steps at peak 2.5e-4;
@@ -21,7 +21,9 @@
 #  13. configs/backbone_synthetic_stage13.py: 4500 more steps at 2e-4 on 8000 new pairs of
 #      seed 14;
 #  14. stage 13 grown with a full-resolution edge refinement (configs/backbone_synthetic_edge.py),
-#      3000 steps at 2e-4 on stage 13's pairs.
+#      3000 steps at 2e-4 on stage 13's pairs;
+#  15. configs/backbone_synthetic_stage15.py: 3000 more steps at 1.5e-4 on 8000 new pairs of
+#      seed 17.
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Interrupted? Run the same command again: each stage resumes from its latest
@@ -72,12 +74,15 @@ fresh_scenes "$workdir/stage13-data" 14
 drjax train --config configs/backbone_synthetic_stage13.py --workdir "$workdir/stage13" \
   --config.train.init_from="$workdir/stage12" --config.data.dir="$workdir/stage13-data"
 drjax train --config configs/backbone_synthetic_edge.py --workdir "$workdir/stage14" \
-  --config.train.init_from="$workdir/stage13" --config.data.dir="$workdir/stage13-data" "$@"
+  --config.train.init_from="$workdir/stage13" --config.data.dir="$workdir/stage13-data"
+fresh_scenes "$workdir/stage15-data" 17
+drjax train --config configs/backbone_synthetic_stage15.py --workdir "$workdir/stage15" \
+  --config.train.init_from="$workdir/stage14" --config.data.dir="$workdir/stage15-data" "$@"
 trained=$(( $(date +%s) - started ))
 middlebury=()
 if [ -d ../shared/data/middlebury-v2 ]; then middlebury=(--middlebury ../shared/data/middlebury-v2); fi
-drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage14" \
+drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage15" \
   "${middlebury[@]}"
-drjax backbone package --workdir "$workdir/stage14" --out "$out" \
+drjax backbone package --workdir "$workdir/stage15" --out "$out" \
   --evaluation "$workdir/evaluation/backbone_eval.json" --wall-seconds "$trained" \
   --command "bash launch/train_backbone.sh $workdir $*"
