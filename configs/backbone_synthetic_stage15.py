@@ -19,7 +19,8 @@ nor depth error higher by more than 2): D1-3px -0.08 +- 0.07 points (within nois
 Not shipped under that rule. Under a second one, fixed before it ran (depth error lower by
 more than 2 SE, neither D1-3px nor EPE higher by more than 2), 600 pairs of seeds 34 and 35
 confirmed the depth-error gain: -0.072 +- 0.016 m, D1-3px +0.03 +- 0.07 points, EPE -0.006 +-
-0.010 px (docs/BACKBONE.md, "Stage 15").
+0.010 px (docs/BACKBONE.md, "Stage 15"). Shipped on that, 2026-12-17 17:25 UTC, with refiner
+stage 12 trained on it.
 """
 
 import backbone_synthetic_edge

@@ -14,16 +14,17 @@
 #  11. drjax prepare: 800 new scenes of seed 15; stage 10, the same config, 400 steps on them;
 #  12. drjax prepare: 800 new scenes of seed 16; stage 11, the same config, 400 steps on them;
 #  13. drjax prepare: 800 new scenes of seed 18; stage 12, the same config, 400 steps on them;
-#  14. drjax refiner package: the weights with their manifest.
-# The shipped refiner's stages saw eleven backbones in turn: stages 1-2 the backbone's stage-2
-# weights, stage 3 its stage-5 weights, stages 4-12 its stage-6, 7, 8, 10, 11, 12, 13, 14 and 15
-# weights (stage 15: the shipped ones; the earlier ones are in git history). This script runs
-# all twelve on the backbone installed beside it, so stages 3-7 reuse stage 2's data set (the
-# same scenes through the same backbone); stages 8-12 add new scenes.
+#  14. drjax prepare: 800 new scenes of seed 19; stage 13, the same config, 400 steps on them;
+#  15. drjax refiner package: the weights with their manifest.
+# The shipped refiner's stages saw twelve backbones in turn: stages 1-2 the backbone's stage-2
+# weights, stage 3 its stage-5 weights, stages 4-13 its stage-6, 7, 8, 10, 11, 12, 13, 14, 15
+# and 16 weights (stage 16: the shipped ones; the earlier ones are in git history). This script
+# runs all thirteen on the backbone installed beside it, so stages 3-7 reuse stage 2's data set
+# (the same scenes through the same backbone); stages 8-13 add new scenes.
 # Interrupted? Run the same command again: the data sets are reused and each stage resumes from
 # its latest checkpoint (every 250 steps); a finished stage is skipped.
 #
-#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 12)
+#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 13)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 workdir="${1:-runs/refiner_pretrain}"
@@ -60,7 +61,8 @@ new_scenes_stage 8 2400 11 1200
 new_scenes_stage 9 2400 13 1200
 new_scenes_stage 10 800 15 400
 new_scenes_stage 11 800 16 400
-new_scenes_stage 12 800 18 400 "$@"
+new_scenes_stage 12 800 18 400
+new_scenes_stage 13 800 19 400 "$@"
 trained=$(( $(date +%s) - started ))
-drjax refiner package --workdir "$workdir/stage12" --out "$out" --wall-seconds "$trained" \
+drjax refiner package --workdir "$workdir/stage13" --out "$out" --wall-seconds "$trained" \
   --command "bash launch/pretrain_refiner.sh $workdir $*"
