@@ -134,6 +134,11 @@ def test_results_name_the_backbone_weights_a_data_set_was_prepared_with():
         " (weights 5c6d08e66c16d029, from runs/bb)")
 
 
+def test_results_describe_an_absent_depth_clamp_in_words():
+    assert results._describe_clamp(None) == "none"
+    assert results._describe_clamp(100.0) == "100 m"
+
+
 def test_crosscal_markdown_names_both_cameras():
     camera = {"focal": 720.0, "baseline": 0.54, "focal_baseline": 388.8, "improvement": 0.1,
               **summary([2.0] * 5, [1.8] * 5)}

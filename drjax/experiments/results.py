@@ -227,6 +227,10 @@ def _describe_data(data: Mapping[str, Any]) -> str:
             f"{data['width']} px (seed {data['seed']}; default camera f 720 px, b 0.54 m)")
 
 
+def _describe_clamp(max_input_depth: float | None) -> str:
+    return "none" if max_input_depth is None else f"{max_input_depth:g} m"
+
+
 def _weights_text(info: Mapping[str, Any]) -> str:
     """Which weights a prepared data set's learned backbone ran with ("" for one without)."""
     weights = info.get("backbone_weights")
@@ -327,7 +331,7 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         + ", ".join(f"{n} {name}" for name, n in ctx["splits"].items()) + " pairs.",
         f"- Model and training: `{ctx['config_name']}` with features {tuple(cfg.model.features)}, "
         f"extra inputs {tuple(cfg.model.extra_inputs) or 'none (the paper)'}, input-depth clamp "
-        f"{cfg.model.max_input_depth} m, {cfg.train.steps} steps of batch {cfg.train.batch_size} "
+        f"{_describe_clamp(cfg.model.max_input_depth)}, {cfg.train.steps} steps of batch {cfg.train.batch_size} "
         f"on {tuple(cfg.data.crop_size)} crops, learning rate {cfg.train.learning_rate:g}.",
         f"- Protocol: per-image metrics averaged over images; pixels with true depth <= "
         f"{table1['protocol']['max_depth']:g} m and true disparity < the backbone's max "
