@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the learned-backbone weights drjax ships (drjax/backbones/weights/) from nothing,
-# in sixteen stages (none on the demo's scenes, seed 0):
+# in seventeen stages (none on the demo's scenes, seed 0):
 #   1. configs/backbone_synthetic.py: DrStereo from random init, 9000 steps on 1000 pairs;
 #   2. configs/backbone_synthetic_finetune.py: from stage 1's weights, 6000 steps on 2000 pairs;
 #   3. the same config on 4000 pairs, 2000 steps at peak 2.5e-4;
@@ -25,7 +25,9 @@
 #  15. configs/backbone_synthetic_stage15.py: 3000 more steps at 1.5e-4 on 8000 new pairs of
 #      seed 17;
 #  16. configs/backbone_synthetic_whole_images.py: 2000 steps at 1e-4 on stage 15's pairs, whole
-#      192x384 images instead of crops.
+#      192x384 images instead of crops;
+#  17. configs/backbone_synthetic_whole_images_2.py: 2000 more steps of whole images at 1e-4 on
+#      8000 new pairs of seed 20.
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Interrupted? Run the same command again: each stage resumes from its latest
@@ -81,12 +83,15 @@ fresh_scenes "$workdir/stage15-data" 17
 drjax train --config configs/backbone_synthetic_stage15.py --workdir "$workdir/stage15" \
   --config.train.init_from="$workdir/stage14" --config.data.dir="$workdir/stage15-data"
 drjax train --config configs/backbone_synthetic_whole_images.py --workdir "$workdir/stage16" \
-  --config.train.init_from="$workdir/stage15" --config.data.dir="$workdir/stage15-data" "$@"
+  --config.train.init_from="$workdir/stage15" --config.data.dir="$workdir/stage15-data"
+fresh_scenes "$workdir/stage17-data" 20
+drjax train --config configs/backbone_synthetic_whole_images_2.py --workdir "$workdir/stage17" \
+  --config.train.init_from="$workdir/stage16" --config.data.dir="$workdir/stage17-data" "$@"
 trained=$(( $(date +%s) - started ))
 middlebury=()
 if [ -d ../shared/data/middlebury-v2 ]; then middlebury=(--middlebury ../shared/data/middlebury-v2); fi
-drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage16" \
+drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage17" \
   "${middlebury[@]}"
-drjax backbone package --workdir "$workdir/stage16" --out "$out" \
+drjax backbone package --workdir "$workdir/stage17" --out "$out" \
   --evaluation "$workdir/evaluation/backbone_eval.json" --wall-seconds "$trained" \
   --command "bash launch/train_backbone.sh $workdir $*"
