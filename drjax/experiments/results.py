@@ -331,8 +331,9 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         + ", ".join(f"{n} {name}" for name, n in ctx["splits"].items()) + " pairs.",
         f"- Model and training: `{ctx['config_name']}` with features {tuple(cfg.model.features)}, "
         f"extra inputs {tuple(cfg.model.extra_inputs) or 'none (the paper)'}, input-depth clamp "
-        f"{_describe_clamp(cfg.model.max_input_depth)}, {cfg.train.steps} steps of batch {cfg.train.batch_size} "
-        f"on {tuple(cfg.data.crop_size)} crops, learning rate {cfg.train.learning_rate:g}.",
+        f"{_describe_clamp(cfg.model.max_input_depth)}, {cfg.train.steps} steps of batch "
+        f"{cfg.train.batch_size} on {tuple(cfg.data.crop_size)} crops, learning rate "
+        f"{cfg.train.learning_rate:g}.",
         f"- Protocol: per-image metrics averaged over images; pixels with true depth <= "
         f"{table1['protocol']['max_depth']:g} m and true disparity < the backbone's max "
         f"disparity ({table1['protocol']['max_disparity']} px); refined depth turned back into "
