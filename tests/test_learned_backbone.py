@@ -2,6 +2,7 @@
 a short training run, and loading its weights (workdir, weights folder, and the errors)."""
 
 import json
+import logging
 import pathlib
 import shutil
 
@@ -147,6 +148,21 @@ def test_convex_upsample_of_a_constant_is_the_scaled_constant():
 def test_soft_argmin_of_a_sharp_peak_is_its_index():
     logits = jnp.asarray([[0.0, 0.0, 100.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
     np.testing.assert_allclose(soft_argmin(logits), [2.0, 1.5], atol=1e-4)
+
+
+def test_soft_argmin_window_keeps_the_likelier_mode():
+    # Two modes, at bins 1 and 6, the second likelier: the plain expectation lands between
+    # them (on neither surface); the windowed one stays at the likelier mode.
+    logits = jnp.log(jnp.asarray([[0.01, 0.4, 0.01, 0.01, 0.01, 0.06, 0.44, 0.06]]))
+    plain = float(soft_argmin(logits)[0])
+    assert 3.0 < plain < 4.5
+    np.testing.assert_allclose(soft_argmin(logits, window=1), [6.0], atol=1e-5)
+    np.testing.assert_allclose(soft_argmin(logits, window=100), [plain], atol=1e-5)
+    # A window spanning only part of a symmetric peak keeps its centre.
+    peak = jnp.asarray([[0.0, 1.0, 3.0, 1.0, 0.0]])
+    np.testing.assert_allclose(soft_argmin(peak, window=1), [2.0], atol=1e-5)
+    with pytest.raises(ValueError, match="window must be >= 0 bins, got -1"):
+        soft_argmin(logits, window=-1)
 
 
 # --- the objectives ----------------------------------------------------------------------------
@@ -313,6 +329,24 @@ def test_build_model_from_config_and_its_errors():
         backbone_task.build_model(dict(TINY, feature_widths=(8, 8, 8)))
     with pytest.raises(ConfigError, match="refine_width must be > 0"):
         backbone_task.build_model(dict(TINY, refine_width=0))
+    assert backbone_task.build_model(TINY).mode_window == 0
+    assert backbone_task.build_model(dict(TINY, mode_window=2)).mode_window == 2
+    for bad in (-1, 1.5, "2", True):
+        with pytest.raises(ConfigError, match="mode_window must be an integer >= 0"):
+            backbone_task.build_model(dict(TINY, mode_window=bad))
+
+
+def test_mode_window_needs_no_weights_and_windows_only_the_soft_argmin():
+    left, right = np.random.default_rng(0).random((2, 1, 32, 64, 3), np.float32)
+    plain, windowed = tiny_model(), tiny_model(mode_window=1)
+    params = plain.init(jax.random.key(0), left, right)["params"]
+    assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(
+        windowed.init(jax.random.key(0), left, right)["params"])
+    out_plain = plain.apply({"params": params}, left, right)
+    out_windowed = windowed.apply({"params": params}, left, right)
+    np.testing.assert_allclose(out_windowed["cost_logits"], out_plain["cost_logits"])
+    np.testing.assert_allclose(out_windowed["disparity_coarse"],
+                               DOWNSAMPLE * soft_argmin(out_plain["cost_logits"], 1), atol=1e-4)
 
 
 def test_scored_mask_keeps_known_in_range_pixels():
@@ -424,6 +458,29 @@ def test_workdir_and_weights_folder_give_the_same_disparity(trained, weights_dir
     as_float = learned.predict_disparity(from_folder.model, from_folder.params,
                                          left[None] / 255.0, right[None] / 255.0)[0]
     np.testing.assert_allclose(as_float, raw, rtol=1e-5, atol=1e-4)
+
+
+def test_many_backbones_in_turn_compile_once_each(weights_dir, tmp_path, caplog):
+    # `drjax backbone compare` runs every candidate on each pair in turn: more models than
+    # the shared cache of compiled functions holds must not recompile on every pair.
+    folders = []
+    for window in range(learned._predict_fn.cache_info().maxsize + 2):
+        folder = tmp_path / f"window{window}"
+        folder.mkdir()
+        (folder / "params.msgpack").write_bytes((weights_dir / "params.msgpack").read_bytes())
+        manifest = json.loads((weights_dir / "manifest.json").read_text())
+        manifest["model"]["mode_window"] = window
+        (folder / "manifest.json").write_text(json.dumps(manifest))
+        folders.append(folder)
+    backbones = [learned.LearnedBackbone(checkpoint=folder) for folder in folders]
+    assert len({backbone.model for backbone in backbones}) == len(folders)
+    left, right = shifted_pair(48, 80, 6)
+    with caplog.at_level(logging.WARNING), jax.log_compiles():
+        for _ in range(3):
+            for backbone in backbones:
+                backbone(left, right)
+    compiled = [r for r in caplog.records if "Compiling jit(predict)" in r.getMessage()]
+    assert len(compiled) == len(folders)
 
 
 def test_learned_backbone_refuses_bad_images(weights_dir):

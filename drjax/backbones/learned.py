@@ -131,12 +131,18 @@ def _predict_fn(model):
     return predict
 
 
-def predict_disparity(model, params, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """Disparity (B, H, W) float32 px of DrStereo on (B, H, W, 3) uint8 or [0, 1] float pairs."""
+def predict_disparity(model, params, left: np.ndarray, right: np.ndarray, *,
+                      predict=None) -> np.ndarray:
+    """Disparity (B, H, W) float32 px of DrStereo on (B, H, W, 3) uint8 or [0, 1] float pairs.
+
+    `predict`, when given, is `model`'s jitted apply (`_predict_fn(model)`), held by a caller
+    that runs many pairs: the shared cache keeps only a few models' compiled functions, and
+    a caller alternating between more models would recompile on every pair.
+    """
     scale = 255.0 if np.asarray(left).dtype == np.uint8 else 1.0
     left = np.asarray(left, np.float32) / scale
     right = np.asarray(right, np.float32) / scale
-    return np.asarray(_predict_fn(model)(params, left, right))
+    return np.asarray((predict or _predict_fn(model))(params, left, right))
 
 
 class LearnedBackbone:
@@ -153,6 +159,7 @@ class LearnedBackbone:
     def __init__(self, checkpoint=None):
         self.checkpoint = None if checkpoint is None else str(checkpoint)
         self.model, self.params, self.manifest = load(self.checkpoint)
+        self._predict = _predict_fn(self.model)  # its own: compiled once per backbone
 
     def __getstate__(self):  # worker processes reload the weights instead of pickling them
         return {"checkpoint": self.checkpoint}
@@ -185,7 +192,8 @@ class LearnedBackbone:
         if height < MIN_SIZE or width < MIN_SIZE:
             raise ValueError(f"the learned backbone needs images of at least {MIN_SIZE}x"
                              f"{MIN_SIZE} pixels, got {height}x{width}")
-        disparity = predict_disparity(self.model, self.params, left[None], right[None])[0]
+        disparity = predict_disparity(self.model, self.params, left[None], right[None],
+                                      predict=self._predict)[0]
         if not np.all(np.isfinite(disparity)):
             raise ValueError("the learned backbone produced a non-finite disparity (damaged "
                              f"weights? {REINSTALL_HINT})")

@@ -140,10 +140,25 @@ def backbone_output(disparity: jax.Array, max_disparity: float) -> tuple[jax.Arr
     return jnp.maximum(disparity, MIN_DISPARITY), valid
 
 
-def soft_argmin(logits: jax.Array) -> jax.Array:
-    """Expected disparity index under softmax(logits) over the last axis: (..., D) -> (...)."""
+def soft_argmin(logits: jax.Array, window: int = 0) -> jax.Array:
+    """Expected disparity index under softmax(logits) over the last axis: (..., D) -> (...).
+
+    With `window` > 0 the expectation is taken over the bins within `window` of the most
+    likely bin only (renormalised): where the distribution has two modes, e.g. a foreground
+    and a background at an edge, or a visible and a guessed surface, the full expectation
+    lands between them, on neither surface, and that is a gross error; the mode's
+    neighbourhood keeps the sub-pixel estimate of the likelier one. 0 is the plain
+    soft-argmin.
+    """
+    if window < 0:
+        raise ValueError(f"window must be >= 0 bins, got {window}")
+    bins = jnp.arange(logits.shape[-1], dtype=logits.dtype)
+    if window:
+        mode = jnp.argmax(logits, axis=-1)[..., None].astype(logits.dtype)
+        near_mode = jnp.abs(bins - mode) <= window
+        logits = jnp.where(near_mode, logits, -jnp.inf)
     probabilities = jax.nn.softmax(logits, axis=-1)
-    return jnp.sum(probabilities * jnp.arange(logits.shape[-1], dtype=logits.dtype), axis=-1)
+    return jnp.sum(probabilities * bins, axis=-1)
 
 
 def convex_upsample(disparity: jax.Array, mask_logits: jax.Array, factor: int) -> jax.Array:
@@ -278,6 +293,10 @@ class DrStereo(nn.Module):
         corrects the first one's cost logits.
       edge_refine: add the full-resolution EdgeRefinement last.
       edge_refine_width: channels of that refinement.
+      mode_window: soft-argmin over only the bins within this many 1/4-resolution bins of
+        the most likely one (`soft_argmin`); 0, the default, is the plain soft-argmin that
+        weights before it was added were trained with. It has no weights: the same
+        parameters run with any value.
     """
 
     max_disparity: int = 192
@@ -291,6 +310,7 @@ class DrStereo(nn.Module):
     stacked_aggregation: bool = False
     edge_refine: bool = False
     edge_refine_width: int = 16
+    mode_window: int = 0
 
     @nn.compact
     def __call__(self, left: jax.Array, right: jax.Array) -> dict[str, jax.Array]:
@@ -336,7 +356,7 @@ class DrStereo(nn.Module):
         if self.stacked_aggregation:
             logits = logits + StackedAggregation(self.hourglass_widths, name="stacked")(up0,
                                                                                        logits)
-        coarse = soft_argmin(logits)  # 1/4-resolution pixels
+        coarse = soft_argmin(logits, self.mode_window)  # 1/4-resolution pixels
 
         mask = ConvBN(w0)(up0)
         mask = 0.25 * nn.Conv(9 * DOWNSAMPLE * DOWNSAMPLE, (1, 1))(mask)

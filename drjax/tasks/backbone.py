@@ -23,7 +23,7 @@ from drjax.errors import CheckpointError, ConfigError
 NAME = "backbone"
 MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width",
               "in_view_channels", "context_refine", "context_widths", "stacked_aggregation",
-              "edge_refine", "edge_refine_width")
+              "edge_refine", "edge_refine_width", "mode_window")
 BATCH_KEYS = ("left", "right", "disparity_gt", "depth_gt", "valid", "focal", "baseline", "doffs")
 # A shard's own backbone disparity, scored beside the network when present.
 REFERENCE_KEY = "disparity_backbone"
@@ -61,6 +61,10 @@ def build_model(model_config):
     edge_width = int(values.get("edge_refine_width", DrStereo.edge_refine_width))
     if edge_width <= 0:
         raise ConfigError(f"config.model.edge_refine_width must be > 0, got {edge_width}")
+    mode_window = values.get("mode_window", DrStereo.mode_window)
+    if not isinstance(mode_window, int) or isinstance(mode_window, bool) or mode_window < 0:
+        raise ConfigError(f"config.model.mode_window must be an integer >= 0 (bins at 1/4 "
+                          f"resolution), got {mode_window!r}")
     return DrStereo(max_disparity=int(max_disparity), feature_widths=features,
                     hourglass_widths=hourglass, refine=bool(values.get("refine", True)),
                     refine_width=refine_width,
@@ -69,7 +73,7 @@ def build_model(model_config):
                     context_widths=context,
                     stacked_aggregation=bool(values.get("stacked_aggregation", False)),
                     edge_refine=bool(values.get("edge_refine", False)),
-                    edge_refine_width=edge_width)
+                    edge_refine_width=edge_width, mode_window=mode_window)
 
 
 def model_defaults() -> dict:
