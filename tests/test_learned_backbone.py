@@ -161,8 +161,19 @@ def test_soft_argmin_window_keeps_the_likelier_mode():
     # A window spanning only part of a symmetric peak keeps its centre.
     peak = jnp.asarray([[0.0, 1.0, 3.0, 1.0, 0.0]])
     np.testing.assert_allclose(soft_argmin(peak, window=1), [2.0], atol=1e-5)
-    with pytest.raises(ValueError, match="window must be >= 0 bins, got -1"):
+    # With a threshold the windowed estimate replaces the full one only where they differ
+    # by more than it: the bimodal pixel switches, a unimodal one with a far tail does not.
+    tail = jnp.log(jnp.asarray([[0.02, 0.3, 0.6, 0.03, 0.01, 0.01, 0.01, 0.02]]))
+    both = jnp.concatenate([logits, tail])
+    full, windowed = soft_argmin(both), soft_argmin(both, window=1)
+    assert 0.05 < float(full[1] - windowed[1]) < 1.0
+    np.testing.assert_allclose(soft_argmin(both, window=1, threshold=1.0),
+                               [windowed[0], full[1]], atol=1e-5)
+    np.testing.assert_allclose(soft_argmin(both, window=1, threshold=0.0), windowed, atol=1e-5)
+    with pytest.raises(ValueError, match="must be >= 0 bins, got -1 and 0"):
         soft_argmin(logits, window=-1)
+    with pytest.raises(ValueError, match="must be >= 0 bins, got 1 and -0.5"):
+        soft_argmin(logits, window=1, threshold=-0.5)
 
 
 # --- the objectives ----------------------------------------------------------------------------
@@ -334,6 +345,11 @@ def test_build_model_from_config_and_its_errors():
     for bad in (-1, 1.5, "2", True):
         with pytest.raises(ConfigError, match="mode_window must be an integer >= 0"):
             backbone_task.build_model(dict(TINY, mode_window=bad))
+    assert backbone_task.build_model(dict(TINY, mode_window=2, mode_threshold=1)
+                                     ).mode_threshold == 1.0
+    for bad in (-0.5, "1", None, float("nan")):
+        with pytest.raises(ConfigError, match="mode_threshold must be a number >= 0"):
+            backbone_task.build_model(dict(TINY, mode_threshold=bad))
 
 
 def test_mode_window_needs_no_weights_and_windows_only_the_soft_argmin():
@@ -723,6 +739,21 @@ def test_weights_without_in_view_channels_grow_into_a_model_with_them(tmp_path):
     folder = write_tiny_weights(tmp_path / "grown", model=wanted)
     with pytest.raises(CheckpointError, match="model.in_view_channels"):
         backbone_task.pretrained_params(str(folder), TINY_MODEL)
+
+
+def test_weights_fine_tune_into_another_mode_window_as_they_are(tmp_path):
+    from _tiny_backbone import TINY_MODEL, write_tiny_weights
+
+    folder = write_tiny_weights(tmp_path / "plain")
+    _, plain_params, _ = learned.load(str(folder))
+    wanted = {**TINY_MODEL, "mode_window": 3, "mode_threshold": 0.5}
+    params = backbone_task.pretrained_params(str(folder), wanted)
+    assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(plain_params)
+    for got, saved in zip(jax.tree.leaves(params), jax.tree.leaves(plain_params)):
+        np.testing.assert_array_equal(got, saved)
+    # A parameter-free key beside one that changes the parameters is still refused.
+    with pytest.raises(CheckpointError, match="differing model.refine_width\\)"):
+        backbone_task.pretrained_params(str(folder), {**wanted, "refine_width": 8})
 
 
 def _grow(tmp_path, addition, seed, base=None):

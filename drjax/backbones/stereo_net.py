@@ -140,25 +140,29 @@ def backbone_output(disparity: jax.Array, max_disparity: float) -> tuple[jax.Arr
     return jnp.maximum(disparity, MIN_DISPARITY), valid
 
 
-def soft_argmin(logits: jax.Array, window: int = 0) -> jax.Array:
+def soft_argmin(logits: jax.Array, window: int = 0, threshold: float = 0.0) -> jax.Array:
     """Expected disparity index under softmax(logits) over the last axis: (..., D) -> (...).
 
     With `window` > 0 the expectation is taken over the bins within `window` of the most
     likely bin only (renormalised): where the distribution has two modes, e.g. a foreground
     and a background at an edge, or a visible and a guessed surface, the full expectation
     lands between them, on neither surface, and that is a gross error; the mode's
-    neighbourhood keeps the sub-pixel estimate of the likelier one. 0 is the plain
-    soft-argmin.
+    neighbourhood keeps the sub-pixel estimate of the likelier one. With `threshold` > 0
+    (bins) the windowed estimate replaces the full one only where they differ by more than
+    that: a unimodal distribution keeps the full expectation its weights were trained to give
+    (its far tail, cut by the window, shifts it by a fraction of a bin, which matters most for
+    the smallest disparities, the far range). 0 and 0 is the plain soft-argmin.
     """
-    if window < 0:
-        raise ValueError(f"window must be >= 0 bins, got {window}")
+    if window < 0 or threshold < 0:
+        raise ValueError(f"window and threshold must be >= 0 bins, got {window} and {threshold}")
     bins = jnp.arange(logits.shape[-1], dtype=logits.dtype)
-    if window:
-        mode = jnp.argmax(logits, axis=-1)[..., None].astype(logits.dtype)
-        near_mode = jnp.abs(bins - mode) <= window
-        logits = jnp.where(near_mode, logits, -jnp.inf)
-    probabilities = jax.nn.softmax(logits, axis=-1)
-    return jnp.sum(probabilities * bins, axis=-1)
+    full = jnp.sum(jax.nn.softmax(logits, axis=-1) * bins, axis=-1)
+    if not window:
+        return full
+    mode = jnp.argmax(logits, axis=-1)[..., None].astype(logits.dtype)
+    near_mode = jnp.where(jnp.abs(bins - mode) <= window, logits, -jnp.inf)
+    windowed = jnp.sum(jax.nn.softmax(near_mode, axis=-1) * bins, axis=-1)
+    return jnp.where(jnp.abs(windowed - full) > threshold, windowed, full)
 
 
 def convex_upsample(disparity: jax.Array, mask_logits: jax.Array, factor: int) -> jax.Array:
@@ -297,6 +301,8 @@ class DrStereo(nn.Module):
         the most likely one (`soft_argmin`); 0, the default, is the plain soft-argmin that
         weights before it was added were trained with. It has no weights: the same
         parameters run with any value.
+      mode_threshold: with `mode_window`, use the windowed soft-argmin only where it differs
+        from the full one by more than this many bins (0: everywhere).
     """
 
     max_disparity: int = 192
@@ -311,6 +317,7 @@ class DrStereo(nn.Module):
     edge_refine: bool = False
     edge_refine_width: int = 16
     mode_window: int = 0
+    mode_threshold: float = 0.0
 
     @nn.compact
     def __call__(self, left: jax.Array, right: jax.Array) -> dict[str, jax.Array]:
@@ -356,7 +363,8 @@ class DrStereo(nn.Module):
         if self.stacked_aggregation:
             logits = logits + StackedAggregation(self.hourglass_widths, name="stacked")(up0,
                                                                                        logits)
-        coarse = soft_argmin(logits, self.mode_window)  # 1/4-resolution pixels
+        # 1/4-resolution pixels
+        coarse = soft_argmin(logits, self.mode_window, self.mode_threshold)
 
         mask = ConvBN(w0)(up0)
         mask = 0.25 * nn.Conv(9 * DOWNSAMPLE * DOWNSAMPLE, (1, 1))(mask)

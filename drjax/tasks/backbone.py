@@ -23,7 +23,8 @@ from drjax.errors import CheckpointError, ConfigError
 NAME = "backbone"
 MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width",
               "in_view_channels", "context_refine", "context_widths", "stacked_aggregation",
-              "edge_refine", "edge_refine_width", "mode_window")
+              "edge_refine", "edge_refine_width", "mode_window",
+              "mode_threshold")
 BATCH_KEYS = ("left", "right", "disparity_gt", "depth_gt", "valid", "focal", "baseline", "doffs")
 # A shard's own backbone disparity, scored beside the network when present.
 REFERENCE_KEY = "disparity_backbone"
@@ -65,6 +66,11 @@ def build_model(model_config):
     if not isinstance(mode_window, int) or isinstance(mode_window, bool) or mode_window < 0:
         raise ConfigError(f"config.model.mode_window must be an integer >= 0 (bins at 1/4 "
                           f"resolution), got {mode_window!r}")
+    mode_threshold = values.get("mode_threshold", DrStereo.mode_threshold)
+    if (not isinstance(mode_threshold, int | float) or isinstance(mode_threshold, bool)
+            or not mode_threshold >= 0):
+        raise ConfigError(f"config.model.mode_threshold must be a number >= 0 (bins at 1/4 "
+                          f"resolution), got {mode_threshold!r}")
     return DrStereo(max_disparity=int(max_disparity), feature_widths=features,
                     hourglass_widths=hourglass, refine=bool(values.get("refine", True)),
                     refine_width=refine_width,
@@ -73,7 +79,8 @@ def build_model(model_config):
                     context_widths=context,
                     stacked_aggregation=bool(values.get("stacked_aggregation", False)),
                     edge_refine=bool(values.get("edge_refine", False)),
-                    edge_refine_width=edge_width, mode_window=mode_window)
+                    edge_refine_width=edge_width, mode_window=mode_window,
+                    mode_threshold=float(mode_threshold))
 
 
 def model_defaults() -> dict:
@@ -279,7 +286,10 @@ def pretrained_params(init_from, model_config):
     else:
         return None
     saved, wanted = _normalised_model(saved_model), _normalised_model(model_config)
-    keys = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
+    differing = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
+    keys = [k for k in differing if k not in PARAMETER_FREE]
+    if differing and not keys:  # the same parameters, run another way
+        return params if params is not None else checkpoints.restore_params(folder)[0]
     if keys and all(_grows(k, saved, wanted) for k in keys):
         if params is None:
             params, _ = checkpoints.restore_params(folder)
@@ -300,6 +310,9 @@ def pretrained_params(init_from, model_config):
 GROWABLE = {"in_view_channels": True, "context_refine": True, "stacked_aggregation": True,
             "edge_refine": True}
 SHAPES_AN_ADDITION = {"context_widths": "context_refine", "edge_refine_width": "edge_refine"}
+# Model keys that change how the network runs but not its parameters: weights fine-tune into
+# any value of them as they are.
+PARAMETER_FREE = frozenset({"mode_window", "mode_threshold"})
 
 
 def _grows(key, saved, wanted) -> bool:
