@@ -1,4 +1,4 @@
-"""A stage-19 candidate of the DrStereo weights: the stage-18 candidate, trained on with the
+"""Stage 19 of the DrStereo weights: the stage-18 candidate, trained on with the
 windowed soft-argmin on 3000 new pairs of seed 47.
 
 Why: the stage-18 candidate (configs/backbone_synthetic_mode_window.py, 1200 steps with
@@ -11,6 +11,12 @@ recipe, on new scenes:
         --height 192 --width 384 --seed 47 --test-fraction 0.02
     drjax train --config configs/backbone_synthetic_mode_window_2.py --workdir STAGE19 \\
         --config.train.init_from=STAGE18 --config.data.dir=DATA47
+
+How it ran (2026-12-18, 2 AMD EPYC cores, otherwise idle): 3000 pairs rendered in 193 s, then
+1200 steps, 00:30-00:57 UTC, 1564 s. Against stage 17 over 600 new pairs of seeds 49 and 50,
+under a rule fixed before anything was rendered (D1-3px lower by more than 2 SE, neither EPE nor
+depth error higher by more than 2): D1-3px -0.18 +- 0.05 points (5.70 -> 5.52 %), EPE -0.016 +-
+0.006 px, depth error -0.011 +- 0.012 m. Shipped as stage 19 (docs/BACKBONE.md, "Stage 19").
 """
 
 import backbone_synthetic_mode_window

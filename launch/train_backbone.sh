@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the learned-backbone weights drjax ships (drjax/backbones/weights/) from nothing,
-# in seventeen stages (none on the demo's scenes, seed 0):
+# in nineteen stages (none on the demo's scenes, seed 0):
 #   1. configs/backbone_synthetic.py: DrStereo from random init, 9000 steps on 1000 pairs;
 #   2. configs/backbone_synthetic_finetune.py: from stage 1's weights, 6000 steps on 2000 pairs;
 #   3. the same config on 4000 pairs, 2000 steps at peak 2.5e-4;
@@ -27,7 +27,11 @@
 #  16. configs/backbone_synthetic_whole_images.py: 2000 steps at 1e-4 on stage 15's pairs, whole
 #      192x384 images instead of crops;
 #  17. configs/backbone_synthetic_whole_images_2.py: 2000 more steps of whole images at 1e-4 on
-#      8000 new pairs of seed 20.
+#      8000 new pairs of seed 20;
+#  18. configs/backbone_synthetic_mode_window.py: 1200 steps of whole images at 1e-4 on stage
+#      17's pairs, reshuffled, with the windowed soft-argmin (model.mode_window 3) on;
+#  19. configs/backbone_synthetic_mode_window_2.py: 1200 more steps of it on 3000 new pairs of
+#      seed 47.
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Interrupted? Run the same command again: each stage resumes from its latest
@@ -39,10 +43,11 @@ cd "$(dirname "$0")/.."
 workdir="${1:-runs/backbone_synthetic}"
 shift || true
 out="${DRJAX_WEIGHTS_OUT:-drjax/backbones/weights}"
-fresh_scenes() {  # DATA_DIR SEED: 8000 new pairs, 2 % held out, rendered once
+fresh_scenes() {  # DATA_DIR SEED [COUNT]: COUNT (8000) new pairs, 2 % held out, rendered once
   if [ ! -f "$1/dataset_info.json" ]; then
     drjax prepare --source synthetic --backbone sgbm --data-dir "$1" \
-      --num-examples 8000 --height 192 --width 384 --seed "$2" --test-fraction 0.02 --overwrite
+      --num-examples "${3:-8000}" --height 192 --width 384 --seed "$2" --test-fraction 0.02 \
+      --overwrite
   fi
 }
 started=$(date +%s)
@@ -86,12 +91,17 @@ drjax train --config configs/backbone_synthetic_whole_images.py --workdir "$work
   --config.train.init_from="$workdir/stage15" --config.data.dir="$workdir/stage15-data"
 fresh_scenes "$workdir/stage17-data" 20
 drjax train --config configs/backbone_synthetic_whole_images_2.py --workdir "$workdir/stage17" \
-  --config.train.init_from="$workdir/stage16" --config.data.dir="$workdir/stage17-data" "$@"
+  --config.train.init_from="$workdir/stage16" --config.data.dir="$workdir/stage17-data"
+drjax train --config configs/backbone_synthetic_mode_window.py --workdir "$workdir/stage18" \
+  --config.train.init_from="$workdir/stage17" --config.data.dir="$workdir/stage17-data"
+fresh_scenes "$workdir/stage19-data" 47 3000
+drjax train --config configs/backbone_synthetic_mode_window_2.py --workdir "$workdir/stage19" \
+  --config.train.init_from="$workdir/stage18" --config.data.dir="$workdir/stage19-data" "$@"
 trained=$(( $(date +%s) - started ))
 middlebury=()
 if [ -d ../shared/data/middlebury-v2 ]; then middlebury=(--middlebury ../shared/data/middlebury-v2); fi
-drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage17" \
+drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage19" \
   "${middlebury[@]}"
-drjax backbone package --workdir "$workdir/stage17" --out "$out" \
+drjax backbone package --workdir "$workdir/stage19" --out "$out" \
   --evaluation "$workdir/evaluation/backbone_eval.json" --wall-seconds "$trained" \
   --command "bash launch/train_backbone.sh $workdir $*"
