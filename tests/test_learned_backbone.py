@@ -491,12 +491,13 @@ def test_many_backbones_in_turn_compile_once_each(weights_dir, tmp_path, caplog)
     backbones = [learned.LearnedBackbone(checkpoint=folder) for folder in folders]
     assert len({backbone.model for backbone in backbones}) == len(folders)
     left, right = shifted_pair(48, 80, 6)
+    first = [backbone(left, right)[0] for backbone in backbones]  # each compiles at most once
     with caplog.at_level(logging.WARNING), jax.log_compiles():
-        for _ in range(3):
-            for backbone in backbones:
-                backbone(left, right)
+        for _ in range(2):
+            for backbone, disparity in zip(backbones, first):
+                np.testing.assert_array_equal(backbone(left, right)[0], disparity)
     compiled = [r for r in caplog.records if "Compiling jit(predict)" in r.getMessage()]
-    assert len(compiled) == len(folders)
+    assert compiled == []
 
 
 def test_learned_backbone_refuses_bad_images(weights_dir):
