@@ -62,41 +62,30 @@ drjax train --config configs/backbone_synthetic_inview.py --workdir "$workdir/st
   --config.train.steps=1500 --config.train.learning_rate=2.5e-4 --config.train.warmup_steps=50
 drjax train --config configs/backbone_synthetic_inview.py --workdir "$workdir/stage5" \
   --config.train.init_from="$workdir/stage4" --config.data.dir="$workdir/stage3/data"
+stage() {  # STAGE CONFIG DATA_STAGE [OVERRIDES]: CONFIG from the stage before on DATA_STAGE's data
+  drjax train --config "configs/$2.py" --workdir "$workdir/stage$1" \
+    --config.train.init_from="$workdir/stage$(($1 - 1))" --config.data.dir="$workdir/stage$3-data" \
+    "${@:4}"
+}
 fresh_stage() {  # STAGE SEED CONFIG: new scenes of SEED, then CONFIG from the stage before
   fresh_scenes "$workdir/stage$1-data" "$2"
-  drjax train --config "configs/$3.py" --workdir "$workdir/stage$1" \
-    --config.train.init_from="$workdir/stage$(($1 - 1))" --config.data.dir="$workdir/stage$1-data"
+  stage "$1" "$3" "$1"
 }
 fresh_stage 6 5 backbone_synthetic_fresh_scenes
 fresh_stage 7 6 backbone_synthetic_fresh_scenes_2
 fresh_stage 8 7 backbone_synthetic_fresh_scenes_3
 fresh_stage 9 8 backbone_synthetic_context
-drjax train --config configs/backbone_synthetic_context_2.py --workdir "$workdir/stage10" \
-  --config.train.init_from="$workdir/stage9" --config.data.dir="$workdir/stage9-data"
-fresh_scenes "$workdir/stage11-data" 10
-drjax train --config configs/backbone_synthetic_out_of_view.py --workdir "$workdir/stage11" \
-  --config.train.init_from="$workdir/stage10" --config.data.dir="$workdir/stage11-data"
-fresh_scenes "$workdir/stage12-data" 12
-drjax train --config configs/backbone_synthetic_stacked.py --workdir "$workdir/stage12" \
-  --config.train.init_from="$workdir/stage11" --config.data.dir="$workdir/stage12-data"
-fresh_scenes "$workdir/stage13-data" 14
-drjax train --config configs/backbone_synthetic_stage13.py --workdir "$workdir/stage13" \
-  --config.train.init_from="$workdir/stage12" --config.data.dir="$workdir/stage13-data"
-drjax train --config configs/backbone_synthetic_edge.py --workdir "$workdir/stage14" \
-  --config.train.init_from="$workdir/stage13" --config.data.dir="$workdir/stage13-data"
-fresh_scenes "$workdir/stage15-data" 17
-drjax train --config configs/backbone_synthetic_stage15.py --workdir "$workdir/stage15" \
-  --config.train.init_from="$workdir/stage14" --config.data.dir="$workdir/stage15-data"
-drjax train --config configs/backbone_synthetic_whole_images.py --workdir "$workdir/stage16" \
-  --config.train.init_from="$workdir/stage15" --config.data.dir="$workdir/stage15-data"
-fresh_scenes "$workdir/stage17-data" 20
-drjax train --config configs/backbone_synthetic_whole_images_2.py --workdir "$workdir/stage17" \
-  --config.train.init_from="$workdir/stage16" --config.data.dir="$workdir/stage17-data"
-drjax train --config configs/backbone_synthetic_mode_window.py --workdir "$workdir/stage18" \
-  --config.train.init_from="$workdir/stage17" --config.data.dir="$workdir/stage17-data"
+stage 10 backbone_synthetic_context_2 9
+fresh_stage 11 10 backbone_synthetic_out_of_view
+fresh_stage 12 12 backbone_synthetic_stacked
+fresh_stage 13 14 backbone_synthetic_stage13
+stage 14 backbone_synthetic_edge 13
+fresh_stage 15 17 backbone_synthetic_stage15
+stage 16 backbone_synthetic_whole_images 15
+fresh_stage 17 20 backbone_synthetic_whole_images_2
+stage 18 backbone_synthetic_mode_window 17
 fresh_scenes "$workdir/stage19-data" 47 3000
-drjax train --config configs/backbone_synthetic_mode_window_2.py --workdir "$workdir/stage19" \
-  --config.train.init_from="$workdir/stage18" --config.data.dir="$workdir/stage19-data" "$@"
+stage 19 backbone_synthetic_mode_window_2 19 "$@"
 trained=$(( $(date +%s) - started ))
 middlebury=()
 if [ -d ../shared/data/middlebury-v2 ]; then middlebury=(--middlebury ../shared/data/middlebury-v2); fi

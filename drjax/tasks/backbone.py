@@ -23,8 +23,7 @@ from drjax.errors import CheckpointError, ConfigError
 NAME = "backbone"
 MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width",
               "in_view_channels", "context_refine", "context_widths", "stacked_aggregation",
-              "edge_refine", "edge_refine_width", "mode_window",
-              "mode_threshold")
+              "edge_refine", "edge_refine_width", "mode_window", "mode_threshold")
 BATCH_KEYS = ("left", "right", "disparity_gt", "depth_gt", "valid", "focal", "baseline", "doffs")
 # A shard's own backbone disparity, scored beside the network when present.
 REFERENCE_KEY = "disparity_backbone"
