@@ -20,7 +20,7 @@
 #  17. drjax refiner package: the weights with their manifest.
 # The shipped refiner's stages saw fourteen backbones in turn: stages 1-2 the backbone's stage-2
 # weights, stage 3 its stage-5 weights, stages 4-15 its stage-6, 7, 8, 10, 11, 12, 13, 14, 15,
-# 16, 17 and 18 weights (stage 18: the shipped ones; the earlier ones are in git history). This
+# 16, 17 and 19 weights (stage 19: the shipped ones; the earlier ones are in git history). This
 # script runs all fifteen on the backbone installed beside it, so stages 3-7 reuse stage 2's
 # data set (the same scenes through the same backbone); stages 8-15 add new scenes.
 # Interrupted? Run the same command again: the data sets are reused and each stage resumes from
