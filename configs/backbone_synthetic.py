@@ -48,6 +48,7 @@ def get_config():
     config.train.cross_entropy_weight = 1.0
     config.train.augment_strength = 1.0
     config.train.out_of_view_weight = 1.0  # main-loss weight where the match is out of view
+    config.train.occluded_weight = 1.0  # the same where the match is hidden in the right view
     config.train.loss_reduction = "pixel"  # "image": each crop's mean weighs the same
     config.eval.max_examples = 40
     return config

@@ -13,11 +13,12 @@ import pytest
 from _tiny_backbone import random_params
 from flax import serialization
 
-from drjax import checkpoints, cli, lineage
+from drjax import checkpoints, cli, lineage, pixel_regions
 from drjax.backbones import learned, make_backbone
 from drjax.backbones.fill import MIN_DISPARITY
 from drjax.backbones.objectives import (
-    coarse_target, out_of_view, photometric_augment, reduce_loss, smooth_l1, stereo_loss, two_hot_cross_entropy)
+    coarse_target, occluded, out_of_view, photometric_augment, reduce_loss, smooth_l1, stereo_loss,
+    two_hot_cross_entropy)
 from drjax.backbones.stereo_net import (
     DOWNSAMPLE, MIN_SIZE, DrStereo, convex_upsample, correlation_volume, in_view_bins, soft_argmin)
 from drjax.configuration import load_config
@@ -284,6 +285,53 @@ def test_out_of_view_pixels_weigh_as_the_config_says():
     with pytest.raises(ConfigError, match="out_of_view_weight must be > 0"):
         backbone_task.make_objective(load_config(CONFIGS / "backbone_synthetic.py",
                                                  ["--config.train.out_of_view_weight=0"]))
+
+
+def test_the_jax_occlusion_is_the_scored_occluded_region():
+    rng = np.random.default_rng(7)
+    images, valids = [], []
+    for _ in range(3):
+        disparity = np.full((40, 80), 4.0) + rng.uniform(0.0, 1.0, (40, 80))
+        for _ in range(4):  # near boxes that hide the background to their left in the right view
+            y, x = rng.integers(0, 32), rng.integers(0, 70)
+            disparity[y:y + 10, x:x + 16] = rng.uniform(10.0, 30.0)
+        images.append(disparity)
+        valids.append(rng.uniform(size=disparity.shape) > 0.05)
+    got = np.asarray(occluded(jnp.asarray(np.stack(images), jnp.float32),
+                              jnp.asarray(np.stack(valids))))
+    assert got.shape == (3, 40, 80)
+    for hidden, disparity, valid in zip(got, images, valids):
+        expected = pixel_regions.region_labels(disparity, valid) == pixel_regions.OCCLUDED
+        assert expected.sum() > 50
+        np.testing.assert_array_equal(hidden, expected)
+    # A near box at columns 10-13 (d = 8) lands on right columns 2-5, where the background
+    # (d = 2) of left columns 4-7 would be: those are hidden.
+    row = np.full((1, 1, 30), 2.0, np.float32)
+    row[..., 10:14] = 8.0
+    np.testing.assert_array_equal(np.flatnonzero(np.asarray(occluded(row))), np.arange(4, 8))
+
+
+def test_occluded_pixels_weigh_as_the_config_says():
+    batch = _loss_batch(height=2, width=30)
+    row = np.full((30,), 2.0, np.float32)
+    row[10:14] = 8.0  # hides left columns 4-7 (above)
+    batch["disparity_gt"] = jnp.broadcast_to(jnp.asarray(row), (2, 2, 30))
+    batch["valid"] = jnp.ones((2, 2, 30))
+    mask = jnp.ones((2, 2, 30), bool)
+    hidden = (jnp.arange(30) >= 4) & (jnp.arange(30) < 8)
+    error = jnp.where(hidden, 3.0, 1.5)  # smooth L1: 2.5 where hidden, 1.0 elsewhere
+    outputs = {"disparity": batch["disparity_gt"] + error, "cost_logits": jnp.zeros((2, 1, 8, 8))}
+    plain = float(stereo_loss(outputs, batch, mask, ce_weight=0.0))
+    assert plain == pytest.approx((4 * 2.5 + 26 * 1.0) / 30)
+    tripled = float(stereo_loss(outputs, batch, mask, ce_weight=0.0, occluded_weight=3.0))
+    assert tripled == pytest.approx((3 * 4 * 2.5 + 26 * 1.0) / (3 * 4 + 26))
+    assert backbone_task.make_objective(
+        load_config(CONFIGS / "backbone_synthetic.py")).occluded_weight == 1.0
+    assert backbone_task.make_objective(
+        load_config(CONFIGS / "backbone_synthetic_occluded.py")).occluded_weight == 3.0
+    with pytest.raises(ConfigError, match="occluded_weight must be > 0"):
+        backbone_task.make_objective(load_config(CONFIGS / "backbone_synthetic.py",
+                                                 ["--config.train.occluded_weight=-1"]))
 
 
 def test_an_image_mean_loss_weighs_each_image_alike():

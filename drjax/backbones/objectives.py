@@ -69,6 +69,41 @@ def out_of_view(disparity_gt: ArrayLike) -> jax.Array:
     return columns - disparity < 0
 
 
+def occluded(disparity_gt: ArrayLike, valid: ArrayLike | None = None, *,
+             tolerance: float = 1.0) -> jax.Array:
+    """(..., H, W) True where the match x - d_gt is in the right view but hidden there behind a
+    surface nearer by more than `tolerance` px of disparity: `drjax.pixel_regions`' occluded
+    region (the valid left pixels forward-warped to the right with a z-buffer, each splatted to
+    the two columns around x - d), in JAX so that a jitted loss can weigh it.
+
+    Args:
+      disparity_gt: (..., H, W) true left-view disparity, px.
+      valid: (..., H, W) pixels with ground truth (None: all finite disparities > 0). Invalid
+        pixels neither occlude nor are occluded.
+    """
+    disparity = jnp.asarray(disparity_gt)
+    lead, (height, width) = disparity.shape[:-2], disparity.shape[-2:]
+    usable = jnp.isfinite(disparity) & (disparity > 0)
+    if valid is not None:
+        usable = usable & jnp.asarray(valid).astype(bool)
+    disparity = jnp.where(usable, disparity, 0.0).reshape((-1, height, width))
+    usable = usable.reshape(disparity.shape)
+    target = jnp.arange(width, dtype=disparity.dtype) - disparity
+    in_view = usable & (target >= 0)
+    images = jnp.arange(disparity.shape[0])[:, None, None]
+    rows = jnp.arange(height)[None, :, None]
+    seen = jnp.full(disparity.shape, -jnp.inf, disparity.dtype)
+    for column in (jnp.floor(target), jnp.ceil(target)):
+        inside = in_view & (column <= width - 1)
+        # Pixels that splat nowhere are sent out of range, where mode="drop" discards them.
+        column = jnp.where(inside, column, width).astype(jnp.int32)
+        seen = seen.at[images, rows, column].max(disparity, mode="drop")
+    nearest = jnp.clip(jnp.rint(target), 0, width - 1).astype(jnp.int32)
+    nearest_seen = jnp.take_along_axis(seen, nearest, axis=-1)
+    hidden = in_view & (nearest_seen > disparity + tolerance)
+    return hidden.reshape(lead + (height, width))
+
+
 def reduce_loss(values: ArrayLike, weights: ArrayLike, reduction: str = "pixel") -> jax.Array:
     """Weighted mean of per-pixel `values` (B, H, W) over `weights` (B, H, W, >= 0).
 
@@ -86,7 +121,7 @@ def reduce_loss(values: ArrayLike, weights: ArrayLike, reduction: str = "pixel")
 
 def stereo_loss(outputs, batch, mask, *, loss_type: str = "disparity", ce_weight: float = 0.1,
                 downsample: int = 4, out_of_view_weight: float = 1.0,
-                reduction: str = "pixel") -> jax.Array:
+                occluded_weight: float = 1.0, reduction: str = "pixel") -> jax.Array:
     """The backbone's training loss on a batch (B, H, W).
 
     Args:
@@ -98,12 +133,17 @@ def stereo_loss(outputs, batch, mask, *, loss_type: str = "disparity", ce_weight
       ce_weight: weight of the two-hot cross-entropy at 1/`downsample`.
       out_of_view_weight: weight of the main term on pixels whose match is out of the right
         view (`out_of_view`), against 1 on the others; the term stays a weighted mean.
+      occluded_weight: the same for pixels whose match is hidden in the right view
+        (`occluded`, computed from `batch["valid"]` when present).
       reduction: how the main term averages its pixels (`reduce_loss`: "pixel" or "image").
     """
     if loss_type not in LOSS_TYPES:
         raise ValueError(f"loss_type must be one of {LOSS_TYPES}, got {loss_type!r}")
     disparity = outputs["disparity"]
     weights = mask * jnp.where(out_of_view(batch["disparity_gt"]), out_of_view_weight, 1.0)
+    if occluded_weight != 1.0:
+        hidden = occluded(batch["disparity_gt"], batch.get("valid"))
+        weights = weights * jnp.where(hidden, occluded_weight, 1.0)
     if loss_type == "disparity":
         main = reduce_loss(smooth_l1(disparity - batch["disparity_gt"]), weights, reduction)
     else:

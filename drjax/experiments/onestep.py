@@ -55,7 +55,8 @@ def finetune_config(setup, data_dir: str, *, steps: int, learning_rate: float,
     train.backbone_loss = "depth"
     train.init_from = str(setup.backbone_checkpoint or SHIPPED)
     train.max_depth = float(setup.max_depth)
-    for key in ("augment_strength", "cross_entropy_weight", "out_of_view_weight"):
+    for key in ("augment_strength", "cross_entropy_weight", "out_of_view_weight",
+                "occluded_weight"):
         train[key] = float(trained.get(key, train[key]))
     train.loss_reduction = str(trained.get("loss_reduction", train.loss_reduction))
     config.eval.max_examples = 0  # scored by the experiment on the data set it prepares

@@ -137,6 +137,7 @@ class Objective:
     augment_strength: float = 1.0
     max_depth: float = 100.0
     out_of_view_weight: float = 1.0
+    occluded_weight: float = 1.0
     loss_reduction: str = "pixel"
 
     def __call__(self, model, params, batch, rng):
@@ -152,6 +153,7 @@ class Objective:
         loss = objectives.stereo_loss(outputs, batch, mask, loss_type=self.loss_type,
                                       ce_weight=self.cross_entropy_weight,
                                       out_of_view_weight=self.out_of_view_weight,
+                                      occluded_weight=self.occluded_weight,
                                       reduction=self.loss_reduction)
         scores = disparity_scores(outputs["disparity"], batch, mask)
         return loss, {"loss": loss, **scores}
@@ -173,13 +175,17 @@ def make_objective(config) -> Objective:
     if not out_of_view_weight > 0:
         raise ConfigError("config.train.out_of_view_weight must be > 0 (1 weighs out-of-view "
                           f"pixels like the others), got {out_of_view_weight}")
+    occluded_weight = float(train.get("occluded_weight", 1.0))
+    if not occluded_weight > 0:
+        raise ConfigError("config.train.occluded_weight must be > 0 (1 weighs occluded pixels "
+                          f"like the others), got {occluded_weight}")
     reduction = str(train.get("loss_reduction", "pixel"))
     if reduction not in LOSS_REDUCTIONS:
         raise ConfigError(f"config.train.loss_reduction must be one of {LOSS_REDUCTIONS}, got "
                           f"{reduction!r}")
     return Objective(loss_type=loss_type, cross_entropy_weight=weight, augment_strength=strength,
                      max_depth=float(train.max_depth), out_of_view_weight=out_of_view_weight,
-                     loss_reduction=reduction)
+                     occluded_weight=occluded_weight, loss_reduction=reduction)
 
 
 def required_batch_keys(config) -> set:
