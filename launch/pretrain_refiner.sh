@@ -17,16 +17,17 @@
 #  14. drjax prepare: 800 new scenes of seed 19; stage 13, the same config, 400 steps on them;
 #  15. drjax prepare: 800 new scenes of seed 42; stage 14, the same config, 400 steps on them;
 #  16. drjax prepare: 800 new scenes of seed 48; stage 15, the same config, 400 steps on them;
-#  17. drjax refiner package: the weights with their manifest.
-# The shipped refiner's stages saw fourteen backbones in turn: stages 1-2 the backbone's stage-2
-# weights, stage 3 its stage-5 weights, stages 4-15 its stage-6, 7, 8, 10, 11, 12, 13, 14, 15,
-# 16, 17 and 19 weights (stage 19: the shipped ones; the earlier ones are in git history). This
-# script runs all fifteen on the backbone installed beside it, so stages 3-7 reuse stage 2's
-# data set (the same scenes through the same backbone); stages 8-15 add new scenes.
+#  17. drjax prepare: 800 new scenes of seed 60; stage 16, the same config, 400 steps on them;
+#  18. drjax refiner package: the weights with their manifest.
+# The shipped refiner's stages saw fifteen backbones in turn: stages 1-2 the backbone's stage-2
+# weights, stage 3 its stage-5 weights, stages 4-16 its stage-6, 7, 8, 10, 11, 12, 13, 14, 15,
+# 16, 17, 19 and 20 weights (stage 20: the shipped ones; the earlier ones are in git history).
+# This script runs all sixteen on the backbone installed beside it, so stages 3-7 reuse stage
+# 2's data set (the same scenes through the same backbone); stages 8-16 add new scenes.
 # Interrupted? Run the same command again: the data sets are reused and each stage resumes from
 # its latest checkpoint (every 250 steps); a finished stage is skipped.
 #
-#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 15)
+#   bash launch/pretrain_refiner.sh [WORKDIR] [--config.key=value ...]   (overrides: stage 16)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 workdir="${1:-runs/refiner_pretrain}"
@@ -66,7 +67,8 @@ new_scenes_stage 11 800 16 400
 new_scenes_stage 12 800 18 400
 new_scenes_stage 13 800 19 400
 new_scenes_stage 14 800 42 400
-new_scenes_stage 15 800 48 400 "$@"
+new_scenes_stage 15 800 48 400
+new_scenes_stage 16 800 60 400 "$@"
 trained=$(( $(date +%s) - started ))
-drjax refiner package --workdir "$workdir/stage15" --out "$out" --wall-seconds "$trained" \
+drjax refiner package --workdir "$workdir/stage16" --out "$out" --wall-seconds "$trained" \
   --command "bash launch/pretrain_refiner.sh $workdir $*"

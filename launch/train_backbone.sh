@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the learned-backbone weights drjax ships (drjax/backbones/weights/) from nothing,
-# in nineteen stages (none on the demo's scenes, seed 0):
+# in twenty stages (none on the demo's scenes, seed 0):
 #   1. configs/backbone_synthetic.py: DrStereo from random init, 9000 steps on 1000 pairs;
 #   2. configs/backbone_synthetic_finetune.py: from stage 1's weights, 6000 steps on 2000 pairs;
 #   3. the same config on 4000 pairs, 2000 steps at peak 2.5e-4;
@@ -31,7 +31,9 @@
 #  18. configs/backbone_synthetic_mode_window.py: 1200 steps of whole images at 1e-4 on stage
 #      17's pairs, reshuffled, with the windowed soft-argmin (model.mode_window 3) on;
 #  19. configs/backbone_synthetic_mode_window_2.py: 1200 more steps of it on 3000 new pairs of
-#      seed 47.
+#      seed 47;
+#  20. configs/backbone_synthetic_mode_window_3.py: 2400 more steps of it on 4800 new pairs of
+#      seed 53.
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Interrupted? Run the same command again: each stage resumes from its latest
@@ -85,12 +87,14 @@ stage 16 backbone_synthetic_whole_images 15
 fresh_stage 17 20 backbone_synthetic_whole_images_2
 stage 18 backbone_synthetic_mode_window 17
 fresh_scenes "$workdir/stage19-data" 47 3000
-stage 19 backbone_synthetic_mode_window_2 19 "$@"
+stage 19 backbone_synthetic_mode_window_2 19
+fresh_scenes "$workdir/stage20-data" 53 4800
+stage 20 backbone_synthetic_mode_window_3 20 "$@"
 trained=$(( $(date +%s) - started ))
 middlebury=()
 if [ -d ../shared/data/middlebury-v2 ]; then middlebury=(--middlebury ../shared/data/middlebury-v2); fi
-drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage19" \
+drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage20" \
   "${middlebury[@]}"
-drjax backbone package --workdir "$workdir/stage19" --out "$out" \
+drjax backbone package --workdir "$workdir/stage20" --out "$out" \
   --evaluation "$workdir/evaluation/backbone_eval.json" --wall-seconds "$trained" \
   --command "bash launch/train_backbone.sh $workdir $*"

@@ -694,7 +694,7 @@ def test_shipped_weights_load_and_their_manifest_says_how_they_were_made():
 
 def test_the_last_stage_config_trains_the_shipped_architecture():
     manifest = json.loads((learned.WEIGHTS_DIR / learned.MANIFEST_NAME).read_text())
-    last_stage = load_config(CONFIGS / "backbone_synthetic_mode_window_2.py")
+    last_stage = load_config(CONFIGS / "backbone_synthetic_mode_window_3.py")
     assert last_stage.task == "backbone" and last_stage.model.in_view_channels
     assert last_stage.model.context_refine and last_stage.model.stacked_aggregation
     assert last_stage.model.edge_refine
@@ -703,20 +703,21 @@ def test_the_last_stage_config_trains_the_shipped_architecture():
     assert manifest["steps"] == last_stage.train.steps
     assert manifest["config"]["seed"] == last_stage.seed
     assert manifest["config"]["train"]["out_of_view_weight"] == 3.0
-    # Stage 19 trains with the windowed soft-argmin on new scenes (seed 47), from stage 18,
-    # which trained with it on stage 17's scenes (seed 20, reshuffled); stage 17 trained on
-    # whole images of them, from stage 16 (seed 17).
+    # Stages 20 and 19 train with the windowed soft-argmin on new scenes (seeds 53 and 47), from
+    # stage 18, which trained with it on stage 17's scenes (seed 20, reshuffled); stage 17
+    # trained on whole images of them, from stage 16 (seed 17).
     assert last_stage.model.mode_window == manifest["model"]["mode_window"] == 3
     assert last_stage.data.crop_size == (192, 384)
     assert manifest["config"]["data"]["crop_size"] == [192, 384]
-    assert manifest["data_seed"] == 47 and manifest["init_from"]["data_seed"] == 20
-    assert manifest["init_from"]["init_from"]["data_seed"] == 20
-    assert manifest["init_from"]["init_from"]["init_from"]["data_seed"] == 17
+    seeds, chain = [], manifest
+    while chain and len(seeds) < 5:
+        seeds, chain = seeds + [chain["data_seed"]], chain.get("init_from")
+    assert seeds == [53, 47, 20, 20, 17]
     chain, stages = manifest, 0
     while chain.get("init_from"):
         chain, stages = chain["init_from"], stages + 1
         assert chain.get("data_seed", 1) != 0  # no stage saw the demo's scenes
-    assert stages >= 18  # launch/train_backbone.sh's nineteen stages, the grown weights between
+    assert stages >= 19  # launch/train_backbone.sh's twenty stages, the grown weights between
 
 
 def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_path):
