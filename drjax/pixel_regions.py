@@ -20,7 +20,8 @@ INTERIOR, EDGE, OCCLUDED, OUT_OF_VIEW = range(len(REGIONS))
 
 def region_labels(disparity_gt, valid=None, *, edge_jump: float = 1.0, edge_radius: int = 3,
                   occlusion_tolerance: float = 1.0) -> np.ndarray:
-    """Labels each left pixel with its region (pure; numpy).
+    """Labels each left pixel with its region (pure; numpy). `drjax.backbones.objectives.occluded`
+    is the same occluded region in JAX, for a jitted loss (a test keeps the two equal).
 
     - out_of_view: its match x - d lies left of the right image's first column;
     - occluded: its match is covered in the right view by a surface nearer by more than
