@@ -1,22 +1,23 @@
-"""The learned stereo backbone (DrStereo) on the synthetic world: the weights drjax ships.
+"""DrStereo, drjax's learned stereo backbone, on the synthetic world: the stages that made the
+weights drjax ships, as one table.
 
-`drjax train --config configs/backbone_synthetic.py --workdir DIR` renders its own training set
-(seed 1, so none of its scenes is in the demo's seed-0 data set), trains with smooth L1 on
-disparity plus the cross-entropy term and photometric augmentation, checkpoints every 250 steps
-and resumes from the latest checkpoint when started again. `drjax backbone package --workdir DIR
---out drjax/backbones/weights` turns the finished run into the shipped weights;
-`bash launch/train_backbone.sh DIR` does all of it (train, evaluate beside SGBM, package).
+    drjax train --config configs/backbone_synthetic.py:stage=20 --workdir DIR \\
+        --config.train.init_from=STAGE19_DIR --config.data.dir=DATA
 
-Stage 1 of the shipped weights (stage 2: configs/backbone_synthetic_finetune.py): 9000 steps,
-4400 s on 2 shared CPU cores (docs/BACKBONE.md): on the demo's held-out split EPE 2.160 px (SGBM
-4.619), D1-3px 12.7 % (SGBM 12.0 %), depth error 5.067 m (SGBM 7.659); after stage 2, 1.809 px,
-10.3 %, 4.014 m.
+`get_config()` is the shipped stage (SHIPPED_STAGE); `get_config("stage=N")` any row of STAGES,
+the rejected candidates included (`stage=per_image`, `stage=occluded`). Each row changes a few
+keys of the row it starts from; `bash launch/train_backbone.sh DIR` runs the shipped rows in
+order, each from the weights of the one before, and packages the last. Why each stage was run
+and what it measured: docs/HISTORY.md.
 """
 
 import default
 
+SHIPPED_STAGE = 20
 
-def get_config():
+
+def _stage_one():
+    """DrStereo from random weights on 1000 auto-prepared pairs of seed 1 (never the demo's 0)."""
     config = default.get_config()
     config.task = "backbone"
     config.seed = 1
@@ -32,7 +33,10 @@ def get_config():
     config.model.hourglass_widths = (48, 64, 96, 128)
     config.model.refine = True
     config.model.refine_width = 16
-    config.model.in_view_channels = False  # one channel per disparity bin: its match in view
+    # A key this config leaves out means the value it had before the key existed (the stage-1
+    # network: no in-view channels, context, stacked hourglass or edge refinement, plain
+    # soft-argmin), whatever DrStereo's own defaults say: drjax.tasks.backbone.build_model.
+    config.model.in_view_channels = False
 
     config.train.steps = 9000
     config.train.batch_size = 4
@@ -52,3 +56,100 @@ def get_config():
     config.train.loss_reduction = "pixel"  # "image": each crop's mean weighs the same
     config.eval.max_examples = 40
     return config
+
+
+# name: (the row whose config it changes, shipped, training scenes, changes, why). A shipped
+# stage trains from the weights of the shipped stage before it, a candidate from those its
+# stage's shipped row trains from. Training scenes: "auto" (rendered into the workdir from
+# config.data.auto_prepare), ("new", seed, pairs[, world]) (rendered once by the launch script,
+# 2 % held out; the world of `drjax prepare --world`, classic when absent) or ("stage", N)
+# (stage N's scenes again).
+_NEW = "new"
+STAGES = {
+    "1": (None, True, "auto", {}, "a network and a loss that learn from random weights"),
+    "2": ("1", True, "auto", {
+        "data.auto_prepare.num_examples": 2000, "train.init_from": "shipped",
+        "train.steps": 6000, "train.learning_rate": 5e-4, "train.warmup_steps": 100},
+        "stage 1 was still improving: a second cosine cycle on twice the scenes"),
+    "3": ("2", True, "auto", {
+        "data.auto_prepare.num_examples": 4000, "train.steps": 2000,
+        "train.learning_rate": 2.5e-4, "train.warmup_steps": 50},
+        "twice the scenes again, before the in-view channels are grown on"),
+    "4": ("3", True, ("stage", 3), {"model.in_view_channels": True, "train.steps": 1500},
+          "tell the network which disparity bins have their match inside the right image"),
+    "5": ("4", True, ("stage", 3), {
+        "train.steps": 6000, "train.learning_rate": 5e-4, "train.warmup_steps": 100},
+        "train the grown in-view network properly"),
+    "6": ("5", True, (_NEW, 5, 8000), {
+        "seed": 5, "data.auto_prepare.num_examples": 8000, "train.steps": 7000,
+        "train.learning_rate": 3e-4}, "new scenes, not more passes over the old ones"),
+    "7": ("6", True, (_NEW, 6, 8000), {"seed": 6, "train.learning_rate": 2e-4},
+          "stage 6's recipe on other new scenes"),
+    "8": ("7", True, (_NEW, 7, 8000), {
+        "seed": 7, "train.steps": 4000, "train.learning_rate": 1.5e-4},
+        "a shorter third fresh-scene cycle"),
+    "9": ("8", True, (_NEW, 8, 8000), {
+        "seed": 8, "model.context_refine": True, "model.context_widths": (16, 24, 32, 48),
+        "train.steps": 6000, "train.learning_rate": 2.5e-4},
+        "grow a context U-Net that guesses pixels whose match the right image does not show"),
+    "10": ("9", True, ("stage", 9), {
+        "seed": 9, "train.steps": 3000, "train.learning_rate": 1e-4, "train.warmup_steps": 50},
+        "a gentler second cycle of the context network on stage 9's scenes, reshuffled"),
+    "11": ("10", True, (_NEW, 10, 8000), {
+        "seed": 10, "train.steps": 4500, "train.learning_rate": 1.5e-4,
+        "train.out_of_view_weight": 3.0},
+        "weigh the out-of-view pixels, 42 % of the bad ones, 3x"),
+    "per_image": ("11", False, ("stage", 11), {
+        "train.out_of_view_weight": 1.0, "train.loss_reduction": "image"},
+        "stage-11 candidate: a loss averaged per image, as the evaluation is (not shipped)"),
+    "12": ("11", True, (_NEW, 12, 8000), {
+        "seed": 12, "model.stacked_aggregation": True, "train.steps": 6000,
+        "train.learning_rate": 2.5e-4, "train.warmup_steps": 100},
+        "the network underfits: grow a second, stacked hourglass"),
+    "13": ("12", True, (_NEW, 14, 8000), {
+        "seed": 14, "train.steps": 4500, "train.learning_rate": 2e-4},
+        "train the stacked network longer on new scenes"),
+    "14": ("13", True, ("stage", 13), {
+        "model.edge_refine": True, "model.edge_refine_width": 16, "train.steps": 3000},
+        "grow a full-resolution edge refinement: a quarter of the bad pixels sit at edges"),
+    "15": ("14", True, (_NEW, 17, 8000), {
+        "seed": 17, "train.learning_rate": 1.5e-4},
+        "train the edge-refined network on new scenes"),
+    "16": ("15", True, ("stage", 15), {
+        "data.crop_size": (192, 384), "train.batch_size": 2, "train.steps": 2000,
+        "train.learning_rate": 1e-4, "train.warmup_steps": 50},
+        "whole 192x384 images instead of 128x256 crops, as every score is taken"),
+    "17": ("16", True, (_NEW, 20, 8000), {},
+           "stage 16's recipe on whole images of new scenes"),
+    "18": ("17", True, ("stage", 17), {
+        "seed": 21, "model.mode_window": 3, "model.mode_threshold": 0.0, "train.steps": 1200},
+        "train with the windowed soft-argmin, which does not land between two modes"),
+    "19": ("18", True, (_NEW, 47, 3000), {"seed": 47},
+           "1200 more windowed steps on new scenes"),
+    "20": ("19", True, (_NEW, 53, 4800), {"seed": 53, "train.steps": 2400},
+           "2400 more windowed steps on new scenes, each seen once"),
+    "occluded": ("20", False, ("stage", 20), {"train.occluded_weight": 3.0},
+        "stage-20 candidate: stage 20 with the occluded pixels weighed 3x (not shipped)"),
+    "rich_world": ("20", False, (_NEW, 70, 4800, "mixed"), {
+        "seed": 70, "train.init_from": "shipped", "train.checkpoint_every": 200,
+        "train.keep_checkpoints": 12},
+        "candidate for real scenes: the shipped weights on scenes of `--world mixed`, half "
+        "classic, half floors, walls, tables and steps with photographed textures (not shipped)"),
+}
+
+
+def shipped_stages() -> list[str]:
+    """The names of the shipped rows, in training order (stage 1 to SHIPPED_STAGE)."""
+    return [name for name, row in STAGES.items() if row[1]]
+
+
+def get_config(arg=None):
+    """The row `arg` names ("stage=N"; None or "" the shipped stage)."""
+    return default.stage_from_table(STAGES, _stage_one, SHIPPED_STAGE, arg)
+
+
+if __name__ == "__main__":  # for launch/train_backbone.sh: one line per shipped stage
+    for _name in shipped_stages():
+        _scenes = STAGES[_name][2]
+        _scenes = (_scenes,) if isinstance(_scenes, str) else _scenes
+        print(_name, *_scenes)

@@ -57,3 +57,32 @@ def get_config() -> ml_collections.ConfigDict:
     config.eval.split = "test"
     config.eval.max_examples = 64  # held-out examples scored at the end; 0 = none
     return config
+
+
+def stage_from_table(stages, first, shipped, arg=None):
+    """The config of one row of a stage table (configs/backbone_synthetic.py and
+    configs/refiner_pretrain.py): `arg` is "stage=NAME" (None or "": `shipped`).
+
+    `stages` maps a name to (the row it starts from or None, ..., changes, why), with the
+    dotted-key `changes` at index 3; `first()` builds the row that starts from nothing.
+    """
+    options = dict(part.split("=", 1) for part in (arg or "").split(",") if part)
+    unknown = set(options) - {"stage"}
+    if unknown:
+        raise ValueError(f"unknown argument {sorted(unknown)}; this config takes stage=NAME")
+    name = str(options.get("stage", shipped))
+    if name not in stages:
+        raise ValueError(f"no stage {name!r}; the stages are {', '.join(stages)}")
+
+    def build(row):
+        start, changes = stages[row][0], stages[row][3]
+        config = first() if start is None else build(start)
+        for key, value in changes.items():
+            *sections, leaf = key.split(".")
+            node = config
+            for section in sections:
+                node = node[section]
+            node[leaf] = value
+        return config
+
+    return build(name)

@@ -1,4 +1,8 @@
-"""Orbax checkpoints of a training run, and loading a trained model for inference.
+"""Orbax checkpoints of a training run: what a workdir holds, saved and restored as handed.
+
+This module knows no task: the trainer hands it the state to save and the abstract state to
+restore onto; `restore_params` reads the shapes from the checkpoint itself. Loading a model for
+inference, which needs the task, is drjax.loading.
 
 A workdir holds `config.json` (the resolved config, written before the first step) and
 `checkpoints/<step>/` with the train state and the input iterator's position. Orbax writes each
@@ -11,11 +15,13 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-import tempfile
 
+import jax
 import orbax.checkpoint as ocp
 
-from drjax import configuration
+from drjax import configuration, write_faults
+from drjax.atomic_files import atomic_write
+from drjax.data import pipeline
 from drjax.errors import CheckpointError
 
 CONFIG_NAME = "config.json"
@@ -31,9 +37,7 @@ def write_config(workdir, config) -> pathlib.Path:
     workdir = pathlib.Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     target = workdir / CONFIG_NAME
-    with tempfile.NamedTemporaryFile("w", dir=workdir, suffix=".tmp", delete=False) as handle:
-        handle.write(configuration.to_json(config))
-    os.replace(handle.name, target)
+    atomic_write(target, configuration.to_json(config))
     return target
 
 
@@ -52,8 +56,6 @@ def write_backbone_record(workdir, data_dir) -> pathlib.Path | None:
     """Records the prepared data set's backbone ({"name", "checkpoint", "weights" (a content
     hash, or None), "max_disparity", "data_dir"}) in workdir/backbone.json; None when the data
     set does not say."""
-    from drjax.data import pipeline
-
     info = pipeline.dataset_info(str(data_dir))
     if not info.get("backbone"):
         return None
@@ -61,21 +63,14 @@ def write_backbone_record(workdir, data_dir) -> pathlib.Path | None:
               "weights": info.get("backbone_weights"),
               "max_disparity": info.get("max_disparity"), "data_dir": str(data_dir)}
     target = pathlib.Path(workdir) / BACKBONE_RECORD_NAME
-    with tempfile.NamedTemporaryFile("w", dir=workdir, suffix=".tmp", delete=False) as handle:
-        json.dump(record, handle, indent=2, sort_keys=True)
-    os.replace(handle.name, target)
+    atomic_write(target, json.dumps(record, indent=2, sort_keys=True))
     return target
 
 
 def read_backbone_record(workdir) -> dict | None:
-    """The backbone a refiner checkpoint was trained on (see write_backbone_record), or None
-    for a checkpoint written before drjax recorded it. `workdir` may also be refiner weights
-    ("shipped" or a weights folder), whose manifest records it."""
-    from drjax.models import pretrained
-
-    folder = pretrained.resolve(workdir)
-    if folder is not None:
-        return pretrained.read_manifest(folder).get("backbone")
+    """The backbone a refiner training `workdir` was trained on (see write_backbone_record), or
+    None for a checkpoint written before drjax recorded it. drjax.loading.read_backbone_record
+    also reads refiner weights ("shipped" or a weights folder)."""
     path = pathlib.Path(workdir) / BACKBONE_RECORD_NAME
     if not path.is_file():
         return None
@@ -95,35 +90,18 @@ def same_backbone_weights(a, b, *, fingerprints=(None, None)) -> bool:
     return (a is None) == (b is None) and (a is None or os.path.abspath(a) == os.path.abspath(b))
 
 
-def recorded_on_weights(record, checkpoint) -> bool:
-    """Whether a backbone record (a refiner's or a data set's: "checkpoint" and, if recorded,
-    "weights") names the learned-backbone weights in `checkpoint` (None = shipped)."""
-    record = record or {}
-    current = None
-    if record.get("weights"):
-        from drjax.backbones.learned import weights_fingerprint
-
-        current = weights_fingerprint(checkpoint)
-    return same_backbone_weights(record.get("checkpoint"), checkpoint,
-                                 fingerprints=(record.get("weights"), current))
-
-
 def _normalised(section) -> dict:
     return json.loads(json.dumps(section.to_dict() if hasattr(section, "to_dict") else section))
 
 
-def require_same_model(saved_config, config, *, where) -> None:
-    """CheckpointError naming the differing keys if the two configs describe different models."""
-    from drjax import tasks
+def require_same_model_section(saved_model, model, *, defaults, where) -> None:
+    """CheckpointError naming the differing keys if two model sections (config.model) differ.
 
-    saved_task, task = tasks.task_name(saved_config), tasks.task_name(config)
-    if saved_task != task:
-        raise CheckpointError(f"{where}: holds a checkpoint of task {saved_task!r}, not "
-                              f"{task!r}; use another workdir or the saved config")
-    # A key added to config.model after a checkpoint was written means its default value.
-    defaults = _normalised(tasks.get_task(config).model_defaults())
-    saved = {**defaults, **_normalised(saved_config.model)}
-    current = {**defaults, **_normalised(config.model)}
+    `defaults` (the model's default values, from its task) fills keys that one side lacks: a key
+    added to config.model after a checkpoint was written means its default value."""
+    defaults = _normalised(defaults)
+    saved = {**defaults, **_normalised(saved_model)}
+    current = {**defaults, **_normalised(model)}
     if saved != current:
         keys = sorted(k for k in set(saved) | set(current) if saved.get(k) != current.get(k))
         detail = ", ".join(f"model.{k}: saved {saved.get(k)!r} vs {current.get(k)!r}" for k in keys)
@@ -152,7 +130,10 @@ class Checkpointer:
             _STATE: ocp.args.StandardSave(state),
             _DATA: ocp.args.JsonSave(data_state or {}),
         })
-        self.manager.save(int(step), args=args, force=True)
+        # A full disk surfaces here or in wait(), often from the save thread of an earlier
+        # step: named as the checkpoints folder, not a temporary step folder.
+        with write_faults.translating(self.directory):
+            self.manager.save(int(step), args=args, force=True)
 
     def restore(self, step: int, abstract_state):
         """(state, data_state) of `step`, arrays laid out as `abstract_state` says."""
@@ -163,36 +144,47 @@ class Checkpointer:
         try:
             restored = self.manager.restore(int(step), args=args)
         except Exception as err:  # orbax/tensorstore raise many types; all mean the same here
-            raise CheckpointError(
-                f"{self.directory / str(step)}: checkpoint is incomplete, corrupt or of another "
-                f"model ({type(err).__name__}: {str(err).splitlines()[0][:200]}); delete this "
-                "step directory to resume from an earlier one"
-            ) from err
+            raise self._unreadable(step, err) from err
         return restored[_STATE], dict(restored[_DATA] or {})
 
+    def _unreadable(self, step: int, err: Exception) -> CheckpointError:
+        return CheckpointError(
+            f"{self.directory / str(step)}: checkpoint is incomplete, corrupt or of another "
+            f"model ({type(err).__name__}: {(str(err).splitlines() or [''])[0][:200]}); delete "
+            "this step directory to resume from an earlier one")
+
+    def abstract_state(self, step: int, sharding):
+        """The saved state of `step` as ShapeDtypeStructs placed by `sharding`, read from the
+        checkpoint's own metadata (plain dicts and lists, whatever the saving task's types)."""
+        try:
+            path = self.directory / str(step) / _STATE
+            tree = ocp.StandardCheckpointHandler().metadata(path).tree
+        except Exception as err:  # orbax raises many types; all mean the same here
+            raise self._unreadable(step, err) from err
+        return jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=sharding),
+                            tree)
+
     def wait(self) -> None:
-        self.manager.wait_until_finished()
+        with write_faults.translating(self.directory):
+            self.manager.wait_until_finished()
 
     def close(self) -> None:
-        self.manager.wait_until_finished()
-        self.manager.close()
+        try:
+            self.wait()
+        finally:
+            self.manager.close()
 
 
-def restore_params(workdir, *, sharding=None, config=None, step: int | None = None):
+def restore_params(workdir, *, sharding=None, step: int | None = None):
     """(params, saved config) of the latest checkpoint in `workdir` (or of `step`, one that is
     kept), placed by `sharding` (default: the first local device), so it loads on any number of
     devices.
 
-    With `config`, its model must equal the saved one (CheckpointError otherwise).
+    The checkpoint's own metadata gives the shapes, so this restores any task's state without
+    knowing it; to check the model first, use drjax.loading.require_same_model.
     """
-    import jax
-
-    from drjax import train  # train imports this module; import here to avoid a cycle
-
     workdir = pathlib.Path(workdir)
     saved = read_config(workdir)
-    if config is not None:
-        require_same_model(saved, config, where=str(workdir))
     checkpointer = Checkpointer(workdir, async_save=False)
     try:
         kept = checkpointer.manager.all_steps()
@@ -204,11 +196,12 @@ def restore_params(workdir, *, sharding=None, config=None, step: int | None = No
             raise CheckpointError(f"{checkpointer.directory}: no checkpoint of step {step} "
                                   f"(kept: {sorted(kept)})")
         sharding = sharding or jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
-        abstract = train.abstract_train_state(saved, sharding=sharding)
-        state, _ = checkpointer.restore(step, abstract)
+        state, _ = checkpointer.restore(step, checkpointer.abstract_state(step, sharding))
     finally:
         checkpointer.close()
-    return state.params, saved
+    if not isinstance(state, dict) or "params" not in state:
+        raise CheckpointError(f"{checkpointer.directory / str(step)}: holds no train state params")
+    return state["params"], saved
 
 
 def kept_steps(workdir) -> list[int]:
@@ -227,17 +220,3 @@ def latest_step(workdir) -> int | None:
         return checkpointer.latest_step()
     finally:
         checkpointer.close()
-
-
-def load_for_inference(workdir):
-    """(model, params, config) from the latest checkpoint in `workdir`, on the local devices;
-    or from refiner weights ("shipped": the pretrained refiner drjax ships, or a weights
-    folder, drjax.models.pretrained)."""
-    from drjax.models import pretrained
-    from drjax.train import build_model
-
-    folder = pretrained.resolve(workdir)
-    if folder is not None:
-        return pretrained.load_for_inference(folder)
-    params, config = restore_params(workdir)
-    return build_model(config), params, config

@@ -7,6 +7,7 @@ its module imports nothing heavy at top level so that `drjax --help` stays fast.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 
@@ -49,6 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
         if module is None:
             continue
         sub = subparsers.add_parser(name, help=summary, description=summary)
+        # Also after the command (`drjax train ... --debug`); SUPPRESS keeps a --debug given
+        # before it.
+        sub.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                         help="show full tracebacks on errors")
         module.configure(sub)
         sub.set_defaults(_module=module)
     return parser
@@ -64,16 +69,28 @@ def main(argv: list[str] | None = None) -> int:
     if extra and not getattr(args._module, "ACCEPTS_CONFIG_OVERRIDES", False):
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     args.config_overrides = extra
+    from drjax import write_faults
+
+    # Without --debug, a library thread's traceback (Orbax's save threads log each failure)
+    # stays hidden: the main thread raises the same error and it is shown once, below.
+    quiet = contextlib.nullcontext() if args.debug else write_faults.quiet_background_errors()
     try:
-        return int(args._module.run(args) or 0)
+        with quiet:
+            return int(args._module.run(args) or 0)
     except (DrjaxError, ValueError, FileNotFoundError, PermissionError, IsADirectoryError) as err:
         if args.debug:
             raise
-        print(f"drjax {args.command}: error: {err}", file=sys.stderr)
+        print(f"drjax {args.command}: error: {write_faults.one_line(err) or err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"drjax {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as err:  # a full disk or a read-only folder: one line like bad input
+        line = None if args.debug else write_faults.one_line(err)
+        if line is None:
+            raise
+        print(f"drjax {args.command}: error: {line}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -2,7 +2,9 @@
 
 A config file is a Python file with `get_config() -> ml_collections.ConfigDict`; variants import
 their siblings by bare name (`import default`), so the file's folder is put on sys.path while it
-loads. Overrides may only set keys that exist: a typo is a ConfigError, not a silent new key.
+loads. `FILE.py:ARG` calls `get_config(ARG)` instead, as ml_collections' config_flags does (a
+multi-stage recipe picks a row of its table: `configs/backbone_synthetic.py:stage=20`).
+Overrides may only set keys that exist: a typo is a ConfigError, not a silent new key.
 """
 
 from __future__ import annotations
@@ -20,6 +22,10 @@ import ml_collections
 from drjax.errors import ConfigError
 
 OVERRIDE_PREFIX = "--config."
+# What drjax.train can train (drjax.tasks has one module per name); a config without
+# config.task predates the key and trains the refiner.
+TASKS = ("refiner", "backbone")
+DEFAULT_TASK = "refiner"
 
 
 @contextlib.contextmanager
@@ -37,9 +43,19 @@ def _on_sys_path(folder: pathlib.Path):
                 del sys.modules[name]
 
 
+def split_config_arg(spec) -> tuple[pathlib.Path, str | None]:
+    """("FILE.py", "ARG") for "FILE.py:ARG", (spec, None) for a path without an argument."""
+    text = str(spec)
+    if pathlib.Path(text).is_file() or ".py:" not in text:
+        return pathlib.Path(text), None
+    head, _, arg = text.partition(".py:")
+    return pathlib.Path(head + ".py"), arg
+
+
 def load_config(path, overrides=()) -> ml_collections.ConfigDict:
-    """Loads `get_config()` from the Python file at `path` and applies `overrides`."""
-    path = pathlib.Path(path)
+    """Loads `get_config()` (`get_config(ARG)` for "FILE.py:ARG") from the Python file at `path`
+    and applies `overrides`."""
+    path, arg = split_config_arg(path)
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
     folder = path.resolve().parent
@@ -52,7 +68,13 @@ def load_config(path, overrides=()) -> ml_collections.ConfigDict:
             raise ConfigError(f"{path}: cannot load config: {type(err).__name__}: {err}") from err
     if not hasattr(module, "get_config"):
         raise ConfigError(f"{path}: a config file must define get_config()")
-    config = module.get_config()
+    if arg is None:
+        config = module.get_config()
+    else:
+        try:
+            config = module.get_config(arg)
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"{path}: get_config({arg!r}): {err}") from err
     apply_overrides(config, overrides)
     return config
 
@@ -151,3 +173,12 @@ def to_json(config: ml_collections.ConfigDict) -> str:
 
 def from_json(text: str) -> ml_collections.ConfigDict:
     return ml_collections.ConfigDict(json.loads(text))
+
+
+def task_name(config) -> str:
+    """config.task, "refiner" when the config predates the key; ConfigError if unknown."""
+    name = config.get("task", DEFAULT_TASK) if hasattr(config, "get") else DEFAULT_TASK
+    name = name or DEFAULT_TASK
+    if name not in TASKS:
+        raise ConfigError(f"config.task must be one of {TASKS}, got {name!r}")
+    return name

@@ -30,7 +30,18 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import jax
+import numpy as np
+
+from drjax import checkpoints, distributed, evaluate, infer, loading, selection
+from drjax.backbones import learned, make_backbone
+from drjax.data import formats, pipeline
 from drjax.errors import ConfigError
+from drjax.evaluate import write_json
+from drjax.experiments import _common, analysis
+from drjax.geometry import Calibration
+from drjax.models import pretrained
+from drjax.train import build_model, train_and_evaluate
 
 SMOKE_OVERRIDES = (
     "data.crop_size=(32, 64)", "model.features=(8, 16)", "train.batch_size=4",
@@ -99,11 +110,6 @@ class _TimedIterator:
 
 
 def _train_iterator(config, data_dir):
-    import jax
-
-    from drjax import distributed
-    from drjax.data import pipeline
-
     batch = distributed.local_batch_size(int(config.train.batch_size),
                                          device_count=jax.device_count(),
                                          process_count=jax.process_count())
@@ -120,11 +126,6 @@ SELECTION_SECONDS = 30.0  # reserved for scoring them (about 5 s each at the dem
 
 def train_within(config, workdir, data_dir, *, seconds: float, plan: Plan, say) -> dict:
     """Trains `config` so that the whole run takes about `seconds`; returns the final metrics."""
-    from drjax import checkpoints
-    from drjax.evaluate import write_json
-    from drjax.experiments import _common
-    from drjax.train import train_and_evaluate
-
     config.data.dir = str(data_dir)
     config.eval.max_examples = 0  # the demo evaluates the held-out split itself
     if (pathlib.Path(workdir) / checkpoints.CONFIG_NAME).is_file():
@@ -158,10 +159,6 @@ def train_within(config, workdir, data_dir, *, seconds: float, plan: Plan, say) 
 
 def _held_out_pairs(data_dir, folder: pathlib.Path, count: int) -> list[dict]:
     """Writes the first `count` held-out pairs as PNG files; returns their cameras."""
-    import numpy as np
-
-    from drjax.data import formats, pipeline
-
     for side in ("left", "right"):
         (folder / side).mkdir(parents=True, exist_ok=True)
     cameras = []
@@ -194,9 +191,6 @@ def default_config(backbone: str, *, from_scratch: bool = False) -> str:
 def _refiner_start(config, *, say, backbone="learned", backbone_checkpoint=None) -> str:
     """What the demo's refiner starts from, in words; notes a pretrained refiner made on another
     backbone than the demo's (fine-tuning goes on: its training split adapts it)."""
-    from drjax import checkpoints
-    from drjax.models import pretrained
-
     init_from = str(config.train.get("init_from") or "")
     if not init_from:
         return "trained from random weights"
@@ -205,8 +199,7 @@ def _refiner_start(config, *, say, backbone="learned", backbone_checkpoint=None)
         return f"fine-tuned from the training run {init_from}"
     manifest = pretrained.read_manifest(folder)
     made_on = manifest.get("backbone") or {}
-    if backbone == "learned" and not checkpoints.recorded_on_weights(made_on,
-                                                                     backbone_checkpoint):
+    if backbone == "learned" and not learned.recorded_on_weights(made_on, backbone_checkpoint):
         trained_on = made_on.get("checkpoint") or "shipped with drjax"
         if made_on.get("weights"):
             trained_on += f", weights {made_on['weights']}"
@@ -220,8 +213,6 @@ def _refiner_start(config, *, say, backbone="learned", backbone_checkpoint=None)
 
 def _pretrained_folder(config) -> pathlib.Path | None:
     """The weights folder config.train.init_from names (None: random weights or a workdir)."""
-    from drjax.models import pretrained
-
     init_from = str(config.train.get("init_from") or "")
     return pretrained.resolve(init_from) if init_from else None
 
@@ -229,13 +220,9 @@ def _pretrained_folder(config) -> pathlib.Path | None:
 def infer_held_out(workdir, data_dir, out: pathlib.Path, *, count: int, refiner=None):
     """`drjax infer` (the data set's backbone and camera) on `count` held-out pairs with the
     `refiner` (default: the latest checkpoint of `workdir`)."""
-    from drjax import checkpoints, infer
-    from drjax.backbones import make_backbone
-    from drjax.geometry import Calibration
-
     cameras = _held_out_pairs(data_dir, out / "input", count)
     camera = cameras[0]  # the synthetic world has one camera
-    model, params, _ = checkpoints.load_for_inference(refiner or workdir)
+    model, params, _ = loading.load_for_inference(refiner or workdir)
     pairs, skipped = infer.match_pairs(str(out / "input" / "left" / "*.png"),
                                        str(out / "input" / "right" / "*.png"))
     record = checkpoints.read_backbone_record(workdir) or {}
@@ -255,9 +242,6 @@ def evaluate_held_out(workdir, data_dir, out: pathlib.Path, *, label: str, progr
                       refiner=None) -> dict[str, Any]:
     """One pass over the held-out split: Table 1, the quadratic-error plot and shading images,
     of the `refiner` (default: the latest checkpoint of `workdir`)."""
-    from drjax import evaluate
-    from drjax.experiments import _common, analysis
-
     pool, rows = analysis.PixelPool(), analysis.ShadingRows(3)
 
     def both(example, prediction, mask):
@@ -285,11 +269,6 @@ def evaluate_before_fine_tuning(workdir, data_dir, out: pathlib.Path, *, progres
     """The held-out scores of the pretrained refiner the run fine-tuned (config.train.init_from
     naming weights, such as the shipped ones) as it was before the demo's training, written to
     eval/before_fine_tuning.json; None for a run from random weights or from a workdir."""
-    from drjax import checkpoints, evaluate
-    from drjax.data import pipeline
-    from drjax.models import pretrained
-    from drjax.train import build_model
-
     config = checkpoints.read_config(workdir)  # the fine-tuned params are not needed here
     folder = _pretrained_folder(config)
     if folder is None:
@@ -307,13 +286,7 @@ def evaluate_network_off(workdir, data_dir, out: pathlib.Path, *, progress: bool
     weights set to 0): only its input processing, such as a clamp, is left. Without a clamp
     "refined" equals the backbone. Written to eval/network_off.json (and clamp_only.json,
     its older name, when the model clamps)."""
-    import jax
-    import numpy as np
-
-    from drjax import checkpoints, evaluate
-    from drjax.data import pipeline
-
-    model, params, _ = checkpoints.load_for_inference(workdir)
+    model, params, _ = loading.load_for_inference(workdir)
     silent = jax.tree_util.tree_map_with_path(
         lambda path, leaf: np.zeros_like(leaf) if "residual_head" in jax.tree_util.keystr(path)
         else leaf, params)
@@ -355,10 +328,6 @@ def run_demo(
         refiner and the run's checkpoints, the one with the lowest depth error on that fold
         (drjax.selection); None = when fine-tuning a pretrained refiner (a weights folder).
     """
-    from drjax import checkpoints, evaluate, selection
-    from drjax.data import pipeline
-    from drjax.experiments import _common
-
     started = time.perf_counter()
     out = pathlib.Path(out).absolute()
     out.mkdir(parents=True, exist_ok=True)
@@ -379,8 +348,6 @@ def run_demo(
     label = {"learned": "learned (DrStereo)", "sgbm": "SGBM"}[backbone]
     options = {"checkpoint": backbone_checkpoint} if backbone == "learned" else {}
     if backbone == "learned":
-        from drjax.backbones import make_backbone
-
         make_backbone("learned", checkpoint=backbone_checkpoint)  # missing weights: fail now
     with timer.stage("prepare"):
         say(f"[1/4] rendering {plan.num_examples} synthetic {plan.width}x{plan.height} pairs "

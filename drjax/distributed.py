@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import os
 
+import jax
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from drjax.errors import ConfigError
 
@@ -50,8 +52,6 @@ def maybe_initialize(
     asked = force or coordinator_address is not None or (num_processes or 1) > 1
     if not (asked or _environment_wants_distributed(environ)):
         return False
-    import jax
-
     platforms = environ.get("JAX_PLATFORMS", "")
     if platforms in ("", "cpu") or "cpu" in platforms.split(","):
         # The default CPU client has no cross-process collectives; gloo has.
@@ -69,22 +69,15 @@ def maybe_initialize(
 
 def make_mesh():
     """A 1-D mesh over every device of every process, axis "data"."""
-    import jax
-    from jax.sharding import Mesh
-
     return Mesh(np.asarray(jax.devices()), (DATA_AXIS,))
 
 
 def data_sharding(mesh):
     """Batch axis split over "data"."""
-    from jax.sharding import NamedSharding, PartitionSpec
-
     return NamedSharding(mesh, PartitionSpec(DATA_AXIS))
 
 
 def replicated_sharding(mesh):
-    from jax.sharding import NamedSharding, PartitionSpec
-
     return NamedSharding(mesh, PartitionSpec())
 
 
@@ -103,8 +96,6 @@ def local_batch_size(global_batch_size: int, *, device_count: int, process_count
 
 def global_batch(local_batch: dict, mesh) -> dict:
     """Assembles each process's numpy batch into global jax.Arrays sharded over "data"."""
-    import jax
-
     sharding = data_sharding(mesh)
     return {
         key: jax.make_array_from_process_local_data(sharding, np.asarray(value))

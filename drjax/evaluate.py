@@ -18,15 +18,16 @@ import json
 import math
 import os
 import pathlib
-import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from typing import Any
 
 import jax
 import numpy as np
 from jax.typing import ArrayLike
+from tqdm import tqdm
 
-from drjax import geometry, losses, metrics
+from drjax import geometry, losses, metrics, pixel_regions
+from drjax.atomic_files import atomic_write
 from drjax.errors import InputError
 
 METRIC_NAMES = ("depth_error", "epe", "d1_1px", "d1_3px", "kitti_d1")
@@ -235,10 +236,6 @@ def evaluate_predictions(
 ) -> EvaluationResult:
     """`evaluate` on given (example, prediction) pairs; a prediction holds (H, W) "depth",
     "disparity" (the refined estimate) and "depth_backbone", as `make_predict_fn` returns."""
-    from tqdm import tqdm
-
-    from drjax import pixel_regions
-
     rows, region_rows = [], {method: [] for method in METHODS}
     for example, prediction in tqdm(pairs, desc="eval", unit="img",
                                     disable=None if progress else True):
@@ -366,16 +363,7 @@ def write_text_atomic(path: os.PathLike | str, text: str | bytes) -> pathlib.Pat
     """Writes a file under a temporary name, then renames it: never a half-written file."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = text.encode() if isinstance(text, str) else text
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as file:
-            file.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        pathlib.Path(temporary).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, text)
 
 
 def write_json(path: os.PathLike | str, value: Any) -> pathlib.Path:
@@ -386,8 +374,6 @@ def write_evaluation(result: EvaluationResult, out_dir: os.PathLike | str, *,
                      label: str = "backbone") -> dict[str, pathlib.Path]:
     """Writes metrics.json, per_image.csv, table.md (Table 1 layout, then the split by pixel
     region) and, when the result has it, regions.json into `out_dir`."""
-    from drjax import pixel_regions
-
     out_dir = pathlib.Path(out_dir)
     table = markdown_table({label: result.summary})
     table += "\n" + change_line(result.summary) + "\n"

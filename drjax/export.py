@@ -28,7 +28,8 @@ manifest has `includes_backbone: true` and a `backbone` entry (architecture, mod
 checkpoint).
 
 `load_exported(path)` below is that loader with the checks; this module imports nothing of
-drjax at top level, so the function can be copied out and used on its own.
+drjax (nor jax) at top level, so the function can be copied out and used on its own: that is why
+its imports sit in the functions that need them (tests/test_export.py runs it without drjax).
 """
 
 from __future__ import annotations
@@ -162,9 +163,9 @@ def export_refiner(model, params, *, platforms=DEFAULT_PLATFORMS, backbone=None)
 
 
 def _write_atomic(path: pathlib.Path, data: bytes) -> None:
-    from drjax.data.formats import atomic_write_bytes
+    from drjax.atomic_files import atomic_write
 
-    atomic_write_bytes(path, data)
+    atomic_write(path, data)
 
 
 REFINER_INPUTS = {
@@ -220,8 +221,7 @@ def export_checkpoint(checkpoint, out, *, platforms=DEFAULT_PLATFORMS, with_back
     """
     import jax
 
-    from drjax import __version__, checkpoints, configuration
-    from drjax.checkpoints import load_for_inference
+    from drjax import __version__, configuration, loading
     from drjax.errors import ConfigError, InputError
 
     if backbone_checkpoint is not None and not with_backbone:
@@ -231,7 +231,7 @@ def export_checkpoint(checkpoint, out, *, platforms=DEFAULT_PLATFORMS, with_back
         raise InputError("is a folder; give the artifact's file name, e.g. refiner.jax", out)
     if not out.parent.is_dir():
         raise InputError("the folder for the exported file does not exist", out.parent)
-    model, params, config = load_for_inference(checkpoint)
+    model, params, config = loading.load_for_inference(checkpoint)
     backbone = _load_backbone(backbone_checkpoint) if with_backbone else None
     exported, size_multiple = export_refiner(
         model, params, platforms=platforms,
@@ -254,7 +254,7 @@ def export_checkpoint(checkpoint, out, *, platforms=DEFAULT_PLATFORMS, with_back
         manifest["min_size"] = [size_multiple * -(-n // size_multiple) for n in min_size]
         manifest["backbone"] = backbone[2]
         # The backbone whose disparities the refiner was trained on (None: not recorded).
-        manifest["refiner_trained_on_backbone"] = checkpoints.read_backbone_record(checkpoint)
+        manifest["refiner_trained_on_backbone"] = loading.read_backbone_record(checkpoint)
     _write_atomic(out, bytes(exported.serialize()))
     _write_atomic(manifest_path(out), json.dumps(manifest, indent=2).encode())
     return manifest

@@ -18,6 +18,7 @@ from drjax.evaluate import write_text_atomic
 
 
 def _pyplot():
+    # matplotlib takes about a second to import and most callers of this module draw nothing.
     import matplotlib
 
     matplotlib.use("Agg", force=True)

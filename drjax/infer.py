@@ -27,11 +27,15 @@ import re
 import tempfile
 from collections.abc import Callable, Sequence
 
+import jax
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from drjax import writers
+from drjax import folder_lock, geometry, writers
+from drjax.backbones import fill_invalid_along_rows, make_backbone
+from drjax.backbones.files import check_disparity_values, read_disparity_file
 from drjax.data import formats
-from drjax.errors import DrjaxError, InputError
+from drjax.errors import DrjaxError, InputError, WriteFault
 from drjax.geometry import Calibration
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -201,8 +205,6 @@ class PreparedPair:
 
 def read_disparity(path) -> np.ndarray:
     """A backbone disparity map (H, W) float32 px from .pfm, .npy or KITTI 16-bit .png."""
-    from drjax.backbones.files import read_disparity_file
-
     disparity = read_disparity_file(path)
     if not (np.isfinite(disparity) & (disparity > 0)).any():
         raise InputError("disparity has no positive finite value", path)
@@ -211,9 +213,6 @@ def read_disparity(path) -> np.ndarray:
 
 def prepare_pair(files: PairFiles, camera: CameraInfo | None, *, backbone=None) -> PreparedPair:
     """Reads and checks one pair; raises InputError naming the file and the problem."""
-    from drjax.backbones import fill_invalid_along_rows, make_backbone
-    from drjax.backbones.files import check_disparity_values
-
     left, right = formats.read_rgb(files.left), formats.read_rgb(files.right)
     if left.shape != right.shape:
         raise InputError(
@@ -262,8 +261,6 @@ def bucket_size(n: int, *, multiple: int = 1) -> int:
 
 def _refine(model, params, batch):
     """(refined depth, backbone depth) (B, H, W) metres; the backbone depth is not clamped."""
-    from drjax import geometry
-
     out = model.apply(
         {"params": params}, batch["left"], batch["right"], batch["disparity"], batch["focal"],
         batch["baseline"], batch["doffs"], backbone_valid=batch["backbone_valid"],
@@ -284,11 +281,8 @@ class BatchRefiner:
     """
 
     def __init__(self, model, params, *, batch_size: int | None = None):
-        """`params` is the parameter tree as `drjax.checkpoints.load_for_inference` returns it
+        """`params` is the parameter tree as `drjax.loading.load_for_inference` returns it
         (without the outer {"params": ...})."""
-        import jax
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
         devices = jax.local_devices()
         mesh = Mesh(np.asarray(devices), ("data",))
         count = len(devices)
@@ -353,6 +347,13 @@ class InferenceReport:
 
 def prepare_output_dir(out_dir) -> pathlib.Path:
     """Creates `out_dir`, checks it is writable and removes a killed run's temporaries."""
+    out_dir = check_output_dir(out_dir)
+    writers.remove_stale_temporaries(out_dir)
+    return out_dir
+
+
+def check_output_dir(out_dir) -> pathlib.Path:
+    """Creates `out_dir` and checks it is writable (InputError naming it otherwise)."""
     out_dir = pathlib.Path(out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -361,11 +362,26 @@ def prepare_output_dir(out_dir) -> pathlib.Path:
         os.unlink(probe)
     except OSError as err:
         raise InputError(f"output folder is not writable ({err.strerror or err})", out_dir) from None
-    writers.remove_stale_temporaries(out_dir)
     return out_dir
 
 
-def infer_files(
+def infer_files(pairs: Sequence[PairFiles], *, out_dir, **options) -> InferenceReport:
+    # One writer per output folder (drjax.folder_lock): a second run is refused at once.
+    with folder_lock.hold(check_output_dir(out_dir), "drjax infer"):
+        return _infer_files(pairs, out_dir=out_dir, **options)
+
+
+def _stopped_by(fault: WriteFault, report: InferenceReport, total: int) -> WriteFault:
+    """`fault` (a full disk, say) with what was done: a write fault is not a bad pair, so the
+    run stops and says which pairs are complete."""
+    done = report.written
+    names = ", ".join(done if len(done) <= 3 else [done[0], done[1], "...", done[-1]])
+    return WriteFault(fault.path, fault.errno, (
+        f"{fault.reason}; stopped after writing {len(done)} of {total} pair(s)"
+        f"{f' ({names})' if done else ''}; free space and rerun with --skip-existing"))
+
+
+def _infer_files(
     pairs: Sequence[PairFiles],
     *,
     refiner: BatchRefiner,
@@ -404,11 +420,15 @@ def infer_files(
     def flush(shape):
         group = pending.pop(shape)
         for pair, (depth, backbone_depth) in zip(group, refiner(group)):
-            writers.write_depth_outputs(
-                report.out_dir, pair.stem, depth, formats=formats_, image=pair.left,
-                focal=pair.camera.calibration.focal, principal_point=pair.camera.principal_point,
-                backbone_depth=backbone_depth if save_backbone else None,
-            )
+            try:
+                writers.write_depth_outputs(
+                    report.out_dir, pair.stem, depth, formats=formats_, image=pair.left,
+                    focal=pair.camera.calibration.focal,
+                    principal_point=pair.camera.principal_point,
+                    backbone_depth=backbone_depth if save_backbone else None,
+                )
+            except WriteFault as fault:
+                raise _stopped_by(fault, report, len(pairs)) from fault
             report.written.append(pair.stem)
         tick(len(group))
 
@@ -433,3 +453,53 @@ def infer_files(
     for shape in list(pending):
         flush(shape)
     return report
+
+
+def infer_folder(
+    left: str,
+    right: str,
+    *,
+    checkpoint,
+    out_dir,
+    calib: str | None = None,
+    camera: CameraInfo | None = None,
+    disparity: str | None = None,
+    backbone=None,
+    formats_: Sequence[str] = writers.FORMATS,
+    batch_size: int | None = None,
+    fail_fast: bool = True,
+) -> InferenceReport:
+    """`drjax infer` as a function, for a backbone that is Python rather than files.
+
+    Args:
+      left, right: glob patterns of the pairs' images (matched as `match_pairs` does).
+      checkpoint: a training workdir, a refiner weights folder, or "shipped".
+      out_dir: the output folder (created).
+      calib: a KITTI or Middlebury calibration file, or a glob of one per pair; else `camera`.
+      disparity: a glob of precomputed disparity files (the `--disparity` of the command).
+      backbone: for pairs without a disparity file, a drjax backbone callable, e.g.
+        `drjax.backbones.custom.from_callable(my_network, max_disparity=192)`; None: SGBM.
+      fail_fast: raise at the first unusable pair (default here) instead of skipping it.
+
+    Returns:
+      The report (stems written, skipped with the reason).
+    """
+    try:
+        from drjax.loading import load_for_inference
+    except ImportError:  # drjax before loading.py split out of checkpoints.py
+        from drjax.checkpoints import load_for_inference
+
+    if calib is not None and not glob.has_magic(calib):
+        camera = read_camera(calib)
+    if camera is None and calib is None:
+        raise InputError("a calibration is needed: calib=FILE or camera=CameraInfo(...)")
+    pairs, skipped = match_pairs(left, right, disparity=disparity,
+                                 calibration=calib if calib and glob.has_magic(calib) else None)
+    prepare_output_dir(out_dir)  # fail before the model loads
+    model, params, _ = load_for_inference(checkpoint)
+    refiner = BatchRefiner(model, params, batch_size=batch_size)
+    return infer_files(pairs, refiner=refiner, camera=camera, out_dir=out_dir, formats_=formats_,
+                       backbone=backbone, fail_fast=fail_fast, skipped=skipped)
+
+
+infer_files.__doc__ = _infer_files.__doc__

@@ -7,10 +7,10 @@ Shared by `drjax backbone package` and `drjax refiner package`; each says how to
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 from typing import Callable
 
+from drjax.atomic_files import atomic_write, umask_mode
 from drjax.errors import CheckpointError
 
 # A weights folder's stage record (None: `init_from` is not a weights folder). Given a
@@ -33,10 +33,8 @@ def record_start(workdir, manifest: dict | None) -> pathlib.Path:
     if not manifest:
         path.unlink(missing_ok=True)
         return path
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_text(json.dumps(manifest, indent=1) + "\n")
-    os.replace(temporary, path)
-    return path
+    # A plain open()'s permissions, as before the shared helper.
+    return atomic_write(path, json.dumps(manifest, indent=1) + "\n", mode=umask_mode())
 
 
 def started_from(workdir) -> dict | None:

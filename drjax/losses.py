@@ -8,7 +8,9 @@ from jax.typing import ArrayLike
 
 from drjax import _checks
 
-REFINEMENT_MODES = ("multiplicative", "additive")
+# "additive" rescales f by the image's typical depth (calibration-equivariant); the paper's
+# naive additive (f in metres as the network outputs it) is "additive_naive".
+REFINEMENT_MODES = ("multiplicative", "additive", "additive_naive")
 
 
 def refine_depth(
@@ -19,7 +21,8 @@ def refine_depth(
     Args:
       depth_backbone: (...) backbone depth Z_a, metres.
       residual: (...) network output f; unitless for "multiplicative", metres for "additive".
-      mode: "multiplicative" (the paper: Z = Z_a + f * Z_a) or "additive" (Z = Z_a + f).
+      mode: "multiplicative" (the paper: Z = Z_a + f * Z_a), or "additive" / "additive_naive"
+        (Z = Z_a + f).
 
     Returns:
       (...) refined depth Z in metres.

@@ -14,7 +14,11 @@ import pathlib
 from collections.abc import Sequence
 from typing import Any
 
+from drjax import checkpoints, evaluate
+from drjax.data import pipeline
 from drjax.errors import ConfigError
+from drjax.models import pretrained as pretrained_weights
+from drjax.train import build_model
 
 PRETRAINED_STEP = 0  # the candidate "no fine-tuning": the weights the run started from
 SELECTION_NAME = "selection.json"
@@ -46,11 +50,6 @@ def score_candidates(workdir, data_dir, *, fold: int, pretrained: pathlib.Path |
     """Validation scores of every checkpoint kept in `workdir` and of the `pretrained` weights
     folder it started from (step 0): [{"step", "depth_error" (m), "epe" (px), "num_images"}],
     on fold `fold` of the data set's training split."""
-    from drjax import checkpoints, evaluate
-    from drjax.data import pipeline
-    from drjax.models import pretrained as pretrained_weights
-    from drjax.train import build_model
-
     config = checkpoints.read_config(workdir)
     trained_on = tuple(config.data.folds)
     if not trained_on or int(fold) in trained_on:
@@ -78,12 +77,9 @@ def score_candidates(workdir, data_dir, *, fold: int, pretrained: pathlib.Path |
 
 def selected_refiner(workdir, choice: dict, *, pretrained: pathlib.Path | None,
                      out_dir: pathlib.Path) -> pathlib.Path:
-    """The refiner that `choice` names, loadable by drjax.checkpoints.load_for_inference: the
+    """The refiner that `choice` names, loadable by drjax.loading.load_for_inference: the
     workdir itself for its latest step, the `pretrained` folder for step 0, else that step's
     checkpoint written as a weights folder into `out_dir`."""
-    from drjax import checkpoints
-    from drjax.models import pretrained as pretrained_weights
-
     step = int(choice["step"])
     if step == PRETRAINED_STEP and pretrained is not None:
         return pathlib.Path(pretrained)

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import functools
 import json
-import os
 import pathlib
-import tempfile
 from typing import Any
 
 import flax.struct
@@ -23,14 +21,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.experimental import multihost_utils
 from ml_collections import ConfigDict
+from tqdm import tqdm
 
-from drjax import checkpoints, distributed, lineage, tasks
+from drjax import checkpoints, disk_space, distributed, folder_lock, lineage, loading, tasks
+from drjax.atomic_files import atomic_write
+from drjax.data import pipeline, prepare
 from drjax.errors import DrjaxError, InputError
 from drjax.metrics_writer import JSONL_NAME, MetricsWriter
 from drjax.optim import learning_rate_schedule, make_optimizer
 
 FINAL_METRICS_NAME = "final_metrics.json"
+# Bytes of an Orbax checkpoint beyond its arrays (metadata, manifests, the iterator position:
+# about 150 KB of small files for the smoke config's 75 KB state).
+CHECKPOINT_OVERHEAD = 160 * 1024
 PRNG_IMPL = "rbg"
 # The config.train keys the compiled step depends on (logging or checkpoint keys do not).
 OPTIMIZER_KEYS = ("steps", "warmup_steps", "learning_rate", "end_learning_rate_factor",
@@ -50,7 +55,7 @@ def build_model(config):
     """The model `config` trains: its task's model from config.model. A bare model section
     (config.model itself, as before tasks existed) builds the refiner."""
     if "model" not in config:
-        return tasks.get_task({}).build_model(config)
+        return tasks.get_task(tasks.DEFAULT_TASK).build_model(config)
     return tasks.get_task(config).build_model(config.model)
 
 
@@ -65,7 +70,7 @@ def init_train_state(model, optimizer, *, seed: int, batch, task: str = tasks.DE
     # "rbg" keys (XLA's RngBitGenerator): deterministic for a given program and several times
     # faster to compile on CPU than threefry, which dominated start-up of small runs.
     init_key, state_key = jax.random.split(jax.random.key(seed, impl=PRNG_IMPL))
-    params = tasks.get_task({"task": task}).init_params(model, init_key, batch)
+    params = tasks.get_task(task).init_params(model, init_key, batch)
     return TrainState(
         step=jnp.zeros((), jnp.int32), params=params, opt_state=optimizer.init(params),
         rng=jax.random.key_data(state_key),
@@ -142,7 +147,7 @@ def create_sharded_state(model, optimizer, config, mesh) -> TrainState:
 
 @functools.lru_cache(maxsize=8)
 def _cached_init(model, optimizer, crop_size, mesh, task):
-    batch = tasks.get_task({"task": task}).example_batch(crop_size)
+    batch = tasks.get_task(task).example_batch(crop_size)
 
     def init(seed):
         return init_train_state(model, optimizer, seed=seed, batch=batch, task=task)
@@ -153,9 +158,7 @@ def _cached_init(model, optimizer, crop_size, mesh, task):
 
 
 def _atomic_write_json(path: pathlib.Path, payload) -> None:
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, suffix=".tmp", delete=False) as handle:
-        json.dump(payload, handle, indent=2, sort_keys=True)
-    os.replace(handle.name, path)
+    atomic_write(path, json.dumps(payload, indent=2, sort_keys=True))
 
 
 def _truncate_metrics_log(workdir: pathlib.Path, last_step: int) -> None:
@@ -164,10 +167,18 @@ def _truncate_metrics_log(workdir: pathlib.Path, last_step: int) -> None:
     if not path.is_file():
         return
     lines = path.read_text(encoding="utf-8").splitlines()
-    kept = [line for line in lines if line.strip() and json.loads(line).get("step", 0) <= last_step]
-    with tempfile.NamedTemporaryFile("w", dir=workdir, suffix=".tmp", delete=False) as handle:
-        handle.write("".join(line + "\n" for line in kept))
-    os.replace(handle.name, path)
+    kept = [line for line in lines if _record_step(line) is not None
+            and _record_step(line) <= last_step]
+    atomic_write(path, "".join(line + "\n" for line in kept))
+
+
+def _record_step(line: str) -> int | None:
+    """The step of one metrics.jsonl line; None for a blank or cut-off line (a full disk can
+    stop a run mid-line on file systems that keep part of a write)."""
+    try:
+        return int(json.loads(line).get("step", 0)) if line.strip() else None
+    except (ValueError, AttributeError):
+        return None
 
 
 def _require_batch_keys(batch, config, data_dir) -> None:
@@ -183,6 +194,13 @@ def _host_params(params):
 
 
 def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=None) -> dict:
+    # One writer per workdir: a second run on it is refused at once (drjax.folder_lock).
+    with folder_lock.hold(workdir, "drjax train", enabled=jax.process_index() == 0):
+        return _train_and_evaluate(config, workdir, train_iterator=train_iterator,
+                                   eval_examples=eval_examples)
+
+
+def _train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=None) -> dict:
     """Trains `config` in `workdir` (resuming its latest checkpoint), then scores held-out data.
 
     Args:
@@ -204,7 +222,7 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
     weights = (task.pretrained_params(config.train.init_from, config.model)
                if config.train.init_from else None)
     if config.train.init_from and weights is None:  # refuse a mismatched model before any work
-        checkpoints.require_same_model(checkpoints.read_config(config.train.init_from), config,
+        loading.require_same_model(checkpoints.read_config(config.train.init_from), config,
                                        where=str(config.train.init_from))
     mesh = distributed.make_mesh()
     local_batch = distributed.local_batch_size(
@@ -214,8 +232,6 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
     is_chief = jax.process_index() == 0
     data_dir = _resolve_data_dir(config, workdir) if train_iterator is None else None
     if train_iterator is None:
-        from drjax.data import pipeline
-
         train_iterator = pipeline.make_train_iterator(
             data_dir, batch_size=local_batch, crop_size=tuple(config.data.crop_size),
             seed=int(config.seed), split=config.data.train_split,
@@ -226,7 +242,7 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
     try:
         latest = checkpointer.latest_step()
         if latest is not None:
-            checkpoints.require_same_model(checkpoints.read_config(workdir), config,
+            loading.require_same_model(checkpoints.read_config(workdir), config,
                                            where=str(workdir))
         if is_chief:
             checkpoints.write_config(workdir, config)
@@ -250,10 +266,15 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
             if weights is not None:
                 state = state.replace(params=jax.device_put(weights, state_sharding))
             elif config.train.init_from:
-                params, _ = checkpoints.restore_params(
-                    config.train.init_from, sharding=state_sharding, config=config)
+                params, _ = checkpoints.restore_params(  # its model checked above
+                    config.train.init_from, sharding=state_sharding)
                 state = state.replace(params=params)
 
+        if is_chief and (latest or 0) < int(config.train.steps):
+            # Fail now, not at the first save after an epoch of work.
+            disk_space.require_free(
+                checkpointer.directory,
+                2 * (disk_space.tree_bytes(state) + CHECKPOINT_OVERHEAD), "two checkpoints")
         state, train_scores = _run_steps(
             state, step_fn, train_iterator, checkpointer, config, workdir=workdir,
             data_dir=data_dir, mesh=mesh, is_chief=is_chief)
@@ -264,8 +285,6 @@ def train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=No
     result = {f"train/{k}": v for k, v in train_scores.items()}
     if int(config.eval.max_examples) > 0 and (eval_examples is not None or data_dir):
         if eval_examples is None:
-            from drjax.data import pipeline
-
             eval_examples = functools.partial(pipeline.iterate_examples, data_dir,
                                               split=config.eval.split)
         heldout = task.evaluate_heldout(model, _host_params(state.params), eval_examples(),
@@ -287,8 +306,6 @@ def _resolve_data_dir(config, workdir: pathlib.Path) -> str:
             raise InputError("prepared data set not found (run `drjax prepare` first)", path)
         return str(path)
     target = workdir / "data"
-    from drjax.data import prepare
-
     spec = config.data.auto_prepare
     if jax.process_index() == 0 and not (target / "dataset_info.json").exists():
         prepared = prepare.prepare_dataset(
@@ -298,16 +315,12 @@ def _resolve_data_dir(config, workdir: pathlib.Path) -> str:
         )
         target = pathlib.Path(prepared)
     if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
         multihost_utils.sync_global_devices("drjax auto-prepare")
     return str(target)
 
 
 def _run_steps(state, step_fn, iterator, checkpointer, config, *, workdir, data_dir, mesh,
                is_chief):
-    from tqdm import tqdm
-
     steps, every = int(config.train.steps), int(config.train.checkpoint_every)
     log_every = max(1, int(config.train.log_every))
     schedule = learning_rate_schedule(config.train)
@@ -352,3 +365,6 @@ __all__ = [
     "example_batch", "init_train_state", "learning_rate_schedule", "make_train_step",
     "train_and_evaluate", "train_step", "DrjaxError",
 ]
+
+
+train_and_evaluate.__doc__ = _train_and_evaluate.__doc__

@@ -24,6 +24,18 @@ BATCH_KEYS = (
 _NO_DISPARITY_BOUND = 1e9
 
 
+def example_batch(crop_size, batch_size: int = 1) -> dict:
+    """Zeros shaped like a refiner training batch (for init and shape inference)."""
+    height, width = (int(v) for v in crop_size)
+    image = np.zeros((batch_size, height, width, 3), np.float32)
+    plane = np.zeros((batch_size, height, width), np.float32)
+    scalar = np.ones((batch_size,), np.float32)
+    batch = {key: plane for key in BATCH_KEYS}
+    batch.update(left=image, right=image, focal=scalar, baseline=scalar, doffs=0 * scalar,
+                 max_disparity=scalar)
+    return batch
+
+
 def model_inputs(batch: Mapping) -> dict:
     """The DepthRefiner arguments in a batch (B, H, W, ...) as keyword arguments."""
     return dict(

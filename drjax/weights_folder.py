@@ -7,11 +7,15 @@ drjax/backbones/weights/, the pretrained refiner's in drjax/models/weights/) and
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pathlib
 
+import jax
 import numpy as np
+from flax import serialization
 
+from drjax.data.formats import atomic_write_bytes
 from drjax.errors import CheckpointError
 
 MANIFEST_NAME = "manifest.json"
@@ -45,9 +49,6 @@ def read_manifest(folder, *, architecture: str, what: str) -> dict:
 def read_params(folder, template, *, architecture: str, what: str):
     """The params in folder/params.msgpack, in the tree and shapes of `template` (numpy
     leaves); CheckpointError for a missing, damaged or differently shaped file."""
-    import jax
-    from flax import serialization
-
     path = pathlib.Path(folder) / PARAMS_NAME
     try:
         raw = serialization.msgpack_restore(path.read_bytes())
@@ -67,11 +68,6 @@ def fingerprint(params) -> str:
     """A short content hash of a parameter tree (hex): equal for equal weights wherever they
     were read from (a weights folder, a training workdir), so records can tell weights apart
     that share a name such as "the shipped weights"."""
-    import hashlib
-
-    import jax
-    from flax import serialization
-
     host = jax.tree.map(np.asarray, params)
     data = serialization.msgpack_serialize(serialization.to_state_dict(host))
     return hashlib.sha256(data).hexdigest()[:16]
@@ -80,11 +76,6 @@ def fingerprint(params) -> str:
 def write(out_dir, params, manifest: dict) -> pathlib.Path:
     """Writes `params` and `manifest` (plus "num_parameters") into `out_dir`, atomically and
     world-readable (a folder shipped inside a wheel is read by every user)."""
-    import jax
-    from flax import serialization
-
-    from drjax.data.formats import atomic_write_bytes
-
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     host = jax.tree.map(np.asarray, params)

@@ -10,16 +10,15 @@ Paths may contain spaces and any Unicode: images are encoded in memory and writt
 
 from __future__ import annotations
 
-import contextlib
 import os
 import pathlib
 import re
-import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
 
+from drjax import atomic_files
 from drjax.data.formats import encode_pfm, encode_png
 from drjax.errors import InputError
 
@@ -50,27 +49,15 @@ def check_formats(formats: Sequence[str]) -> tuple[str, ...]:
     return tuple(formats)
 
 
-@contextlib.contextmanager
-def atomic_output(path: str | os.PathLike) -> Iterator[pathlib.Path]:
-    """Yields a temporary path next to `path`; on success it replaces `path`, else it is removed."""
-    path = pathlib.Path(path)
-    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(handle)
-    temp = pathlib.Path(temp_name)
-    try:
-        yield temp
-        with open(temp, "rb+") as written:
-            os.fsync(written.fileno())  # durable before the rename makes it look complete
-        os.replace(temp, path)
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
+def atomic_output(path: str | os.PathLike):
+    """Yields a temporary path next to `path`; on success it is fsynced and replaces `path`,
+    else it is removed (drjax.atomic_files)."""
+    # Inference outputs are fsynced: durable before the rename makes them look complete.
+    return atomic_files.atomic_output(path, fsync=True)
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> pathlib.Path:
-    with atomic_output(path) as temp:
-        temp.write_bytes(data)
-    return pathlib.Path(path)
+    return atomic_files.atomic_write(path, data, fsync=True)
 
 
 def remove_stale_temporaries(out_dir: str | os.PathLike) -> list[pathlib.Path]:

@@ -11,6 +11,7 @@ A user who sets any of these flags keeps their value; the opt-out is DRJAX_NO_XL
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import MutableMapping
 
 FAST_CPU_FLAGS: dict[str, str] = {
@@ -31,8 +32,6 @@ def apply_fast_cpu_flags(environ: MutableMapping[str, str] | None = None) -> boo
     Must run before the first `import jax` of the process (XLA reads the flags once, at backend
     start); afterwards it still edits the variable but returns False.
     """
-    import sys
-
     env = os.environ if environ is None else environ
     if env.get("DRJAX_NO_XLA_FLAGS", "") not in ("", "0"):
         return False

@@ -1,8 +1,8 @@
-"""Where the shared real scenes are: ../shared beside the checkout (as CI lays it out)."""
+"""Where the shared real scenes are: ../shared beside the checkout (as CI lays it out), found
+relative to the repository so that every clone finds its own."""
 
 import pathlib
 
 _REPO = pathlib.Path(__file__).resolve().parents[1]
-_CANDIDATES = [_REPO.parent / "shared", pathlib.Path("/work/shared")]
-SHARED = next((p for p in _CANDIDATES if p.is_dir()), _CANDIDATES[0])
+SHARED = _REPO.parent / "shared"
 MIDDLEBURY_V2 = SHARED / "data" / "middlebury-v2"

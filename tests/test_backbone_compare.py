@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from _tiny_backbone import write_tiny_weights
 
+from drjax import backbone_compare as paired
 from drjax import cli
-from drjax.backbones import paired
 
 
 def _rows(values, metric="d1_3px"):
@@ -111,3 +111,9 @@ def test_compare_says_which_seed_had_too_few_scored_pairs(tmp_path):
     assert code != 0
     assert "seed 5: a paired comparison needs at least 2 scored images, got 0" in err.getvalue()
     assert not (tmp_path / "cmp" / "compare.json").exists()
+
+
+def test_the_old_import_path_is_the_same_module():
+    from drjax.backbones import paired as old
+
+    assert old is paired and old.synthetic_examples is paired.synthetic_examples

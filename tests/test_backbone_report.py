@@ -1,4 +1,4 @@
-"""The learned backbone's targets table (drjax.backbones.report) and `drjax backbone evaluate
+"""The learned backbone's targets table (drjax.backbone_report) and `drjax backbone evaluate
 --publish`, which writes it into a markdown page such as docs/RESULTS.md."""
 
 import contextlib
@@ -9,8 +9,8 @@ import cv2
 import pytest
 from _tiny_backbone import write_tiny_weights
 
+from drjax import backbone_report as report
 from drjax import cli
-from drjax.backbones import report
 from drjax.experiments.results import _keep_targets
 
 
@@ -152,3 +152,9 @@ def test_disparity_ranges_pool_pixels_per_true_disparity():
     assert pooled[0]["pixel_share"] == pytest.approx(2 / 3) and pooled[0]["epe"] == pytest.approx(0.5)
     assert pooled[2]["d1_3px"] == 1.0 and np.isnan(pooled[1]["epe"])
     assert pooled[-1]["high"] is None and pooled[-1]["low"] == 64.0
+
+
+def test_the_old_import_path_is_the_same_module():
+    from drjax.backbones import report as old
+
+    assert old is report and old.image_metrics is report.image_metrics

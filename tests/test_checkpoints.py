@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from _train_fakes import FakeTrainIterator, fake_examples
-from drjax import checkpoints
+from drjax import checkpoints, loading
 from drjax.configuration import load_config, to_json
 from drjax.errors import CheckpointError
 from drjax.models import DepthRefiner
@@ -30,7 +30,7 @@ def workdir(tmp_path_factory):
 
 
 def test_load_for_inference_restores_latest_params_on_one_device(workdir):
-    model, params, config = checkpoints.load_for_inference(workdir)
+    model, params, config = loading.load_for_inference(workdir)
     assert isinstance(model, DepthRefiner) and model.features == (8, 16)
     assert config.train.steps == 6
     leaves = jax.tree.leaves(params)
@@ -47,7 +47,7 @@ def test_half_written_checkpoint_gives_a_clear_error(workdir, tmp_path):
         if path.is_file() and "metadata" not in path.name:
             path.write_bytes(b"")
     with pytest.raises(CheckpointError, match=r"checkpoints/6: checkpoint is incomplete, corrupt"):
-        checkpoints.load_for_inference(broken)
+        loading.load_for_inference(broken)
     with pytest.raises(CheckpointError, match="delete this step directory"):
         _train(broken)  # resuming says the same, before any step
 
@@ -63,7 +63,7 @@ def test_leftover_of_a_killed_save_is_ignored(workdir, tmp_path):
         assert checkpointer.latest_step() == 6
     finally:
         checkpointer.close()
-    _, params, _ = checkpoints.load_for_inference(copy)  # step 6, not the half-written 8
+    _, params, _ = loading.load_for_inference(copy)  # step 6, not the half-written 8
     assert len(jax.tree.leaves(params)) > 0
 
 
@@ -75,27 +75,27 @@ def test_saved_config_is_the_resolved_config(workdir, tmp_path):
         checkpoints.read_config(tmp_path)
     (tmp_path / "config.json").write_text("{not json")
     with pytest.raises(CheckpointError, match="config.json: saved config is not valid JSON"):
-        checkpoints.load_for_inference(tmp_path)
+        loading.load_for_inference(tmp_path)
 
 
 def test_workdir_without_checkpoint_is_refused(tmp_path):
     config = load_config("configs/smoke.py")
     checkpoints.write_config(tmp_path, config)
     with pytest.raises(CheckpointError, match="no complete checkpoint found"):
-        checkpoints.load_for_inference(tmp_path)
+        loading.load_for_inference(tmp_path)
 
 
 def test_model_key_added_later_reads_as_its_default_and_a_change_is_named():
     config = load_config("configs/smoke.py")
     older = config.to_dict()
     del older["model"]["residual_activation"]  # written before the key existed
-    checkpoints.require_same_model(load_config("configs/smoke.py"), config, where="old")
+    loading.require_same_model(load_config("configs/smoke.py"), config, where="old")
     from ml_collections import ConfigDict
-    checkpoints.require_same_model(ConfigDict(older), config, where="old")
+    loading.require_same_model(ConfigDict(older), config, where="old")
     changed = load_config("configs/smoke.py", ["--config.model.residual_activation=expm1"])
     with pytest.raises(CheckpointError, match="old: .*model.residual_activation: saved 'linear' "
                                               "vs 'expm1'"):
-        checkpoints.require_same_model(ConfigDict(older), changed, where="old")
+        loading.require_same_model(ConfigDict(older), changed, where="old")
 
 
 def test_same_backbone_weights_trusts_content_hashes_over_paths(tmp_path):
@@ -110,6 +110,6 @@ def test_same_backbone_weights_trusts_content_hashes_over_paths(tmp_path):
     assert checkpoints.same_backbone_weights("x/../w", "w", fingerprints=(None, "bb"))
     folder = write_tiny_weights(tmp_path / "w")
     record = {"checkpoint": str(folder), "weights": learned.weights_fingerprint(str(folder))}
-    assert checkpoints.recorded_on_weights(record, str(folder))
-    assert not checkpoints.recorded_on_weights({**record, "weights": "0" * 16}, str(folder))
-    assert checkpoints.recorded_on_weights({"checkpoint": None}, None)  # older records: paths
+    assert learned.recorded_on_weights(record, str(folder))
+    assert not learned.recorded_on_weights({**record, "weights": "0" * 16}, str(folder))
+    assert learned.recorded_on_weights({"checkpoint": None}, None)  # older records: paths

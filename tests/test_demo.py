@@ -152,13 +152,13 @@ def test_smoke_demo_on_the_learned_backbone_reports_network_off(tmp_path, capsys
     assert rescored.summary["refined"]["depth_error"] == pytest.approx(
         chosen["chosen"]["depth_error"], rel=1e-5)
     # A checkpoint between the first and the last is written as a weights folder of its step.
-    from drjax import checkpoints, selection
+    from drjax import checkpoints, loading, selection
 
     middle = steps[2] if len(steps) > 3 else steps[1]
     folder = selection.selected_refiner(workdir, {"step": middle}, pretrained=refiner,
                                         out_dir=tmp_path / "selected")
     params, _ = checkpoints.restore_params(workdir, step=middle)
-    _, loaded, _ = checkpoints.load_for_inference(folder)
+    _, loaded, _ = loading.load_for_inference(folder)
     assert np.allclose(np.asarray(loaded["UNet_0"]["residual_head"]["kernel"]),
                        np.asarray(params["UNet_0"]["residual_head"]["kernel"]))
     assert json.loads((folder / "manifest.json").read_text())["steps"] == middle

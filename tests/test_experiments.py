@@ -115,7 +115,7 @@ def test_ablation_improvement_and_table():
     assert report["improvement"]["additive"] == pytest.approx(-0.1)
     text = ablation.ablation_markdown(report, label="SGBM")
     assert "| Multiplicative (paper) | 25.0 % |" in text
-    assert "| Additive (naive) | -10.0 % |" in text
+    assert "| Additive (rescaled per image) | -10.0 % |" in text
     assert "7 steps" in text
     assert "the multiplicative residual did better, by 35.0 points" in results._ablation_verdict(
         report["improvement"])
@@ -260,17 +260,17 @@ def test_results_command_shows_paths_relative_to_the_repository(tmp_path):
 def test_the_shipped_pretrained_refiner_is_scored_only_on_its_own_backbone(monkeypatch):
     from drjax.configuration import load_config
     from drjax.data import pipeline
-    from drjax.experiments import default
+    from drjax.experiments import embedded
 
     paper = load_config("configs/synthetic_paper.py").model
     datasets = {"learned": {"backbone": "learned", "backbone_checkpoint": None},
                 "sgbm": {"backbone": "sgbm"},
                 "other": {"backbone": "learned", "backbone_checkpoint": "/elsewhere/weights"}}
     monkeypatch.setattr(pipeline, "dataset_info", lambda data_dir: datasets[data_dir])
-    assert default.pretrained_fits("learned", paper)
-    assert not default.pretrained_fits("sgbm", paper)
-    assert not default.pretrained_fits("other", paper)
-    assert not default.pretrained_fits("learned", load_config("configs/smoke.py").model)
+    assert embedded.pretrained_fits("learned", paper)
+    assert not embedded.pretrained_fits("sgbm", paper)
+    assert not embedded.pretrained_fits("other", paper)
+    assert not embedded.pretrained_fits("learned", load_config("configs/smoke.py").model)
 
 
 def test_the_pretrained_section_reports_its_numbers():
@@ -290,10 +290,10 @@ def test_the_pretrained_section_reports_its_numbers():
 
 def test_the_results_include_table_3_only_where_they_can_fine_tune_the_learned_backbone(
         tmp_path):
-    from drjax.experiments import default
+    from drjax.experiments import embedded
 
     def setup(**options):
-        return default.Setup(out=tmp_path, config="synthetic_paper", **options)
+        return embedded.Setup(out=tmp_path, config="synthetic_paper", **options)
 
     assert results.runs_one_step(setup(backbone="learned"))
     assert not results.runs_one_step(setup(backbone="sgbm"))

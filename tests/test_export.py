@@ -11,7 +11,7 @@ import pytest
 
 from _tiny_backbone import TINY_MODEL, write_tiny_weights
 from drjax import cli, export
-from drjax.checkpoints import load_for_inference
+from drjax.loading import load_for_inference
 from test_infer import save_checkpoint
 
 REPO = pathlib.Path(__file__).resolve().parents[1]

@@ -189,7 +189,9 @@ def test_writes_are_atomic(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(formats.os, "replace", broken)
+    from drjax import atomic_files  # the one write-then-rename formats writes through
+
+    monkeypatch.setattr(atomic_files.os, "replace", broken)
     with pytest.raises(OSError, match="disk full"):
         formats.write_pfm(target, np.zeros((3, 3)))
     assert target.read_bytes() == before

@@ -422,12 +422,12 @@ def test_infer_on_the_learned_backbone_writes_depth(tmp_path, checkpoint):
 
 
 def test_infer_with_the_shipped_refiner_needs_no_training(tmp_path, capsys):
-    from drjax import checkpoints
+    from drjax import loading
     from drjax.models import pretrained
 
-    model, _, config = checkpoints.load_for_inference(pretrained.SHIPPED)
+    model, _, config = loading.load_for_inference(pretrained.SHIPPED)
     assert model.features == tuple(config.model.features) and model.mode == "multiplicative"
-    assert checkpoints.read_backbone_record(pretrained.SHIPPED)["name"] == "learned"
+    assert loading.read_backbone_record(pretrained.SHIPPED)["name"] == "learned"
     write_pair(tmp_path / "in", "p", height=64, width=128, shift=6)
     code = cli.main(["infer", "--checkpoint", "shipped", "--left",
                      str(tmp_path / "in" / "*_left.png"), "--right",

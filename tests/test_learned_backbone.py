@@ -13,14 +13,15 @@ import pytest
 from _tiny_backbone import random_params
 from flax import serialization
 
-from drjax import checkpoints, cli, lineage, pixel_regions
+from drjax import checkpoints, cli, lineage, loading, pixel_regions
 from drjax.backbones import learned, make_backbone
 from drjax.backbones.fill import MIN_DISPARITY
 from drjax.backbones.objectives import (
     coarse_target, occluded, out_of_view, photometric_augment, reduce_loss, smooth_l1, stereo_loss,
     two_hot_cross_entropy)
 from drjax.backbones.stereo_net import (
-    DOWNSAMPLE, MIN_SIZE, DrStereo, convex_upsample, correlation_volume, in_view_bins, soft_argmin)
+    DOWNSAMPLE, MIN_SIZE, UNSET_MEANS, DrStereo, convex_upsample, correlation_volume, in_view_bins,
+    soft_argmin)
 from drjax.configuration import load_config
 from drjax.data.prepare import prepare_dataset
 from drjax.errors import CheckpointError, ConfigError, DrjaxError, InputError
@@ -29,12 +30,14 @@ from drjax.tasks import backbone as backbone_task
 from drjax.train import train_and_evaluate
 
 CONFIGS = pathlib.Path(__file__).resolve().parents[1] / "configs"
+BACKBONE_CONFIG = CONFIGS / "backbone_synthetic.py"
 TINY = dict(max_disparity=32, feature_widths=(8, 8), hourglass_widths=(8, 8, 8, 8),
             refine_width=4)
 
 
 def tiny_model(**changes):
-    return DrStereo(**{**TINY, **changes})
+    """A tiny stage-1 DrStereo (the later additions off, as a config that omits them means)."""
+    return DrStereo(**{**UNSET_MEANS, **TINY, **changes})
 
 
 @pytest.fixture(scope="module")
@@ -278,12 +281,12 @@ def test_out_of_view_pixels_weigh_as_the_config_says():
     assert plain == pytest.approx((6 * 2.5 + 18 * 1.0) / 24)
     tripled = float(stereo_loss(outputs, batch, mask, ce_weight=0.0, out_of_view_weight=3.0))
     assert tripled == pytest.approx((3 * 6 * 2.5 + 18 * 1.0) / (3 * 6 + 18))
-    config = load_config(CONFIGS / "backbone_synthetic.py")
+    config = load_config(f"{BACKBONE_CONFIG}:stage=1")
     assert backbone_task.make_objective(config).out_of_view_weight == 1.0
     assert backbone_task.make_objective(
-        load_config(CONFIGS / "backbone_synthetic_out_of_view.py")).out_of_view_weight == 3.0
+        load_config(f"{BACKBONE_CONFIG}:stage=11")).out_of_view_weight == 3.0
     with pytest.raises(ConfigError, match="out_of_view_weight must be > 0"):
-        backbone_task.make_objective(load_config(CONFIGS / "backbone_synthetic.py",
+        backbone_task.make_objective(load_config(f"{BACKBONE_CONFIG}:stage=1",
                                                  ["--config.train.out_of_view_weight=0"]))
 
 
@@ -326,11 +329,11 @@ def test_occluded_pixels_weigh_as_the_config_says():
     tripled = float(stereo_loss(outputs, batch, mask, ce_weight=0.0, occluded_weight=3.0))
     assert tripled == pytest.approx((3 * 4 * 2.5 + 26 * 1.0) / (3 * 4 + 26))
     assert backbone_task.make_objective(
-        load_config(CONFIGS / "backbone_synthetic.py")).occluded_weight == 1.0
+        load_config(f"{BACKBONE_CONFIG}:stage=1")).occluded_weight == 1.0
     assert backbone_task.make_objective(
-        load_config(CONFIGS / "backbone_synthetic_occluded.py")).occluded_weight == 3.0
+        load_config(f"{BACKBONE_CONFIG}:stage=occluded")).occluded_weight == 3.0
     with pytest.raises(ConfigError, match="occluded_weight must be > 0"):
-        backbone_task.make_objective(load_config(CONFIGS / "backbone_synthetic.py",
+        backbone_task.make_objective(load_config(f"{BACKBONE_CONFIG}:stage=1",
                                                  ["--config.train.occluded_weight=-1"]))
 
 
@@ -343,9 +346,9 @@ def test_an_image_mean_loss_weighs_each_image_alike():
     with pytest.raises(ValueError, match="reduction must be one of"):
         reduce_loss(values, weights, "batch")
     assert backbone_task.make_objective(
-        load_config(CONFIGS / "backbone_synthetic_per_image.py")).loss_reduction == "image"
+        load_config(f"{BACKBONE_CONFIG}:stage=per_image")).loss_reduction == "image"
     with pytest.raises(ConfigError, match="loss_reduction must be one of"):
-        backbone_task.make_objective(load_config(CONFIGS / "backbone_synthetic.py",
+        backbone_task.make_objective(load_config(f"{BACKBONE_CONFIG}:stage=1",
                                                  ["--config.train.loss_reduction=batch"]))
 
 
@@ -425,7 +428,7 @@ def test_scored_mask_keeps_known_in_range_pixels():
 
 
 def test_make_objective_refuses_unknown_loss():
-    config = load_config(CONFIGS / "backbone_synthetic.py",
+    config = load_config(f"{BACKBONE_CONFIG}:stage=1",
                          ["--config.train.backbone_loss=inverse"])
     with pytest.raises(ConfigError, match="backbone_loss must be one of"):
         backbone_task.make_objective(config)
@@ -452,7 +455,7 @@ def trained(tmp_path_factory):
     # In-process (workers=1): worker processes would each import jax on a 2-core machine.
     data = prepare_dataset("synthetic", data_dir=root / "data", num_examples=8, height=48,
                            width=96, seed=1, workers=1, backbone_options={"num_disparities": 32})
-    config = load_config(CONFIGS / "backbone_synthetic.py",
+    config = load_config(f"{BACKBONE_CONFIG}:stage=1",
                          TRAIN_OVERRIDES + [f"--config.data.dir={data}"])
     result = train_and_evaluate(config, root / "run")
     return root / "run", result
@@ -488,7 +491,7 @@ def test_package_weights_writes_manifest_and_params(trained, weights_dir):
     assert manifest["model"]["max_disparity"] == 32
     assert manifest["model"]["hourglass_widths"] == [8, 8, 8, 8]
     assert manifest["config"]["task"] == "backbone"
-    _, params, _ = checkpoints.load_for_inference(trained[0])
+    _, params, _ = loading.load_for_inference(trained[0])
     assert manifest["num_parameters"] == sum(np.size(v) for v in jax.tree.leaves(params))
 
 
@@ -587,7 +590,7 @@ def test_missing_and_foreign_checkpoints_are_refused(tmp_path):
 
 def test_backbone_workdir_without_a_checkpoint_is_refused(tmp_path):
     workdir = tmp_path / "fresh"
-    checkpoints.write_config(workdir, load_config(CONFIGS / "backbone_synthetic.py",
+    checkpoints.write_config(workdir, load_config(f"{BACKBONE_CONFIG}:stage=1",
                                                   TRAIN_OVERRIDES))
     with pytest.raises(CheckpointError, match="no complete checkpoint"):
         learned.LearnedBackbone(checkpoint=workdir)
@@ -666,10 +669,10 @@ def test_shipped_weights_load_and_their_manifest_says_how_they_were_made():
                 "heldout", "model", "num_parameters"):
         assert key in manifest, key
     assert manifest["config"]["task"] == "backbone" and manifest["data_seed"] != 0
-    stage = manifest.get("init_from")
-    if stage:  # fine-tuned: the stage it started from was not trained on the demo's scenes either
-        assert stage["data_seed"] != 0
-        assert manifest["total_steps"] == manifest["steps"] + stage["total_steps"]
+    stages = manifest.get("init_from")
+    if stages:  # fine-tuned: no earlier stage was trained on the demo's scenes either
+        assert all(stage["data_seed"] != 0 for stage in stages)
+        assert manifest["total_steps"] == manifest["steps"] + stages[-1]["total_steps"]
     synthetic = manifest["heldout"]["synthetic"]
     assert synthetic["data"]["seed"] == 0  # the demo's scenes: none was trained on
     assert synthetic["learned"]["epe"] < synthetic["sgbm"]["epe"]
@@ -693,8 +696,14 @@ def test_shipped_weights_load_and_their_manifest_says_how_they_were_made():
 
 
 def test_the_last_stage_config_trains_the_shipped_architecture():
+    from drjax.configuration import split_config_arg
+
     manifest = json.loads((learned.WEIGHTS_DIR / learned.MANIFEST_NAME).read_text())
-    last_stage = load_config(CONFIGS / "backbone_synthetic_mode_window_3.py")
+    table = load_config(BACKBONE_CONFIG)  # its default row: the shipped stage
+    stage_file, stage_arg = split_config_arg(manifest["stage_config"])
+    assert stage_file == pathlib.Path("configs/backbone_synthetic.py")
+    last_stage = load_config(f"{BACKBONE_CONFIG}:{stage_arg}")
+    assert last_stage.to_dict() == table.to_dict()
     assert last_stage.task == "backbone" and last_stage.model.in_view_channels
     assert last_stage.model.context_refine and last_stage.model.stacked_aggregation
     assert last_stage.model.edge_refine
@@ -709,15 +718,37 @@ def test_the_last_stage_config_trains_the_shipped_architecture():
     assert last_stage.model.mode_window == manifest["model"]["mode_window"] == 3
     assert last_stage.data.crop_size == (192, 384)
     assert manifest["config"]["data"]["crop_size"] == [192, 384]
-    seeds, chain = [], manifest
-    while chain and len(seeds) < 5:
-        seeds, chain = seeds + [chain["data_seed"]], chain.get("init_from")
-    assert seeds == [53, 47, 20, 20, 17]
-    chain, stages = manifest, 0
-    while chain.get("init_from"):
-        chain, stages = chain["init_from"], stages + 1
-        assert chain.get("data_seed", 1) != 0  # no stage saw the demo's scenes
-    assert stages >= 19  # launch/train_backbone.sh's twenty stages, the grown weights between
+    stages = manifest["init_from"]  # a flat list, stage 1 first
+    seeds = [manifest["data_seed"]] + [stage["data_seed"] for stage in reversed(stages)]
+    assert seeds[:5] == [53, 47, 20, 20, 17]
+    assert all(seed != 0 for seed in seeds)  # no stage saw the demo's scenes
+    # One entry per earlier shipped row of the table, in order, each naming its row.
+    from_table = [f"configs/backbone_synthetic.py:stage={name}"
+                  for name in learned_table().shipped_stages()]
+    assert [stage["stage_config"] for stage in stages] + [manifest["stage_config"]] == from_table
+    total = 0
+    for stage in stages:
+        total += stage["steps"]
+        assert stage["total_steps"] == total
+        row = load_config(f"{BACKBONE_CONFIG}:stage={stage['stage']}")
+        assert stage["steps"] == row.train.steps
+    assert manifest["total_steps"] == total + manifest["steps"]
+
+
+def learned_table():
+    """configs/backbone_synthetic.py as a module (its STAGES table), imported from its file."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_backbone_table", BACKBONE_CONFIG)
+    module = importlib.util.module_from_spec(spec)
+    import sys
+
+    sys.path.insert(0, str(CONFIGS))
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(CONFIGS))
+    return module
 
 
 def test_package_records_the_stage_it_fine_tuned_from(trained, weights_dir, tmp_path):
@@ -894,7 +925,7 @@ def test_a_training_workdir_grows_into_a_larger_model_as_the_launch_script_asks(
     # launch/train_backbone.sh grows stage 3's workdir into the in-view model, and stage 8's
     # into the context-refined one: config.train.init_from naming a workdir, not weights.
     workdir, _ = trained
-    old_model, old_params, old_config = checkpoints.load_for_inference(workdir)
+    old_model, old_params, old_config = loading.load_for_inference(workdir)
     wanted = {**old_config.model.to_dict(), "in_view_channels": True, "context_refine": True,
               "context_widths": (4, 4, 8, 8)}
     grown = backbone_task.pretrained_params(str(workdir), wanted)
@@ -914,7 +945,7 @@ def test_a_training_workdir_grows_into_a_larger_model_as_the_launch_script_asks(
 def test_the_manifest_names_the_seed_the_scenes_were_rendered_with(tmp_path):
     from drjax.commands.backbone import data_seed
 
-    config = load_config(CONFIGS / "backbone_synthetic_context_2.py")
+    config = load_config(f"{BACKBONE_CONFIG}:stage=10")
     assert data_seed(config) == 9  # auto-prepared data: rendered with config.seed
     (tmp_path / "dataset_info.json").write_text(json.dumps({"splits": []}))
     (tmp_path / "metadata.json").write_text(json.dumps({"source": "synthetic", "seed": 8}))

@@ -123,18 +123,20 @@ def test_build_model_rejects_bad_config(config, message):
 @pytest.mark.parametrize("name", ["default", "smoke", "synthetic", "synthetic_paper", "sceneflow",
                                   "kitti2015", "middlebury", "ablation_additive",
                                   "synthetic_paper_finetune", "refiner_pretrain",
-                                  "refiner_pretrain_finetune"])
+                                  "refiner_pretrain:stage=2"])
 def test_every_config_builds_its_model(name):
     from drjax.configuration import load_config
 
-    config = load_config(f"configs/{name}.py", ["--config.train.steps=100"])
+    file, _, arg = name.partition(":")  # "NAME:ARG": a row of a config's stage table
+    config = load_config(f"configs/{file}.py" + (f":{arg}" if arg else ""),
+                         ["--config.train.steps=100"])
     assert config.train.steps == 100
     model = build_model(config.model)
     assert model.mode == ("additive" if name == "ablation_additive" else "multiplicative")
     if name == "synthetic":  # the demo's configuration: the measured best (see its docstring)
         assert "backbone_valid" in model.extra_inputs and model.max_input_depth == 100.0
     if name in ("default", "synthetic_paper", "synthetic_paper_finetune", "refiner_pretrain",
-                "refiner_pretrain_finetune"):
+                "refiner_pretrain:stage=2"):
         assert model.extra_inputs == () and model.max_input_depth is None
         assert not model.gate_residual
 

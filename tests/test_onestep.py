@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 from _tiny_backbone import TINY_MODEL, write_tiny_weights
 
-from drjax import checkpoints, cli
+from drjax import checkpoints, cli, loading
 from drjax.backbones import learned
-from drjax.configuration import load_config
 from drjax.demo import SMOKE_OVERRIDES
 from drjax.errors import CheckpointError
 from drjax.experiments import _common, onestep
@@ -26,7 +25,8 @@ MAX_FINETUNE_STEPS = 4
 def backbone_config(*overrides):
     model = [f"--config.model.{k}={tuple(v) if isinstance(v, list) else v}"
              for k, v in TINY_MODEL.items()]
-    return load_config(_common.config_path("backbone_synthetic"), model + list(overrides))
+    # Stage 1's network: the later stages add modules (context, edge) TINY_MODEL does not set.
+    return _common.load_config(onestep.BACKBONE_CONFIG, model + list(overrides))
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +76,7 @@ def test_the_one_step_backbone_was_fine_tuned_on_depth_from_the_weights(experime
     saved = checkpoints.read_config(workdir)
     assert saved.task == "backbone" and saved.train.backbone_loss == "depth"
     assert saved.train.init_from == str(weights) and saved.train.learning_rate == 1e-4
-    _, tuned, _ = checkpoints.load_for_inference(workdir)
+    _, tuned, _ = loading.load_for_inference(workdir)
     _, initial, _ = learned.load(weights)
     change = max(float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
                  for a, b in zip(jax.tree.leaves(tuned), jax.tree.leaves(initial), strict=True))
@@ -102,7 +102,7 @@ def test_the_fine_tuning_steps_come_from_the_probe(experiment):
 
 
 def test_one_step_refuses_sgbm_and_a_data_dir(tmp_path):
-    from drjax.experiments.default import Setup
+    from drjax.experiments.embedded import Setup
 
     assert cli.main(["experiment", "one-step", "--out", str(tmp_path), "--backbone",
                      "sgbm"]) != 0
@@ -138,11 +138,12 @@ def test_init_from_weights_of_another_model_is_refused_before_any_work(weights, 
     with pytest.raises(CheckpointError, match=r"model.feature_widths.*weights' model .*"
                        r"'feature_widths': \[8, 8\].* vs config.model .*\[8, 16\]"):
         train_and_evaluate(config, tmp_path / "run")
-    assert not (tmp_path / "run").exists()
+    # Nothing written (the folder lock may leave the folder itself, empty).
+    assert not list((tmp_path / "run").rglob("*"))
 
 
 def test_fine_tuning_resumes_from_the_probe_to_the_planned_steps(weights, tmp_path, monkeypatch):
-    from drjax.experiments.default import Setup
+    from drjax.experiments.embedded import Setup
 
     setup = Setup(out=tmp_path, config="synthetic_paper", backbone="learned",
                   backbone_checkpoint=str(weights))

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from drjax import backbone_report as report
 from drjax import pixel_regions
-from drjax.backbones import report
 from drjax.pixel_regions import EDGE, INTERIOR, OCCLUDED, OUT_OF_VIEW, region_labels
 
 

@@ -13,7 +13,7 @@ import pytest
 from tensorboardX.proto import event_pb2
 
 from _train_fakes import FakeTrainIterator, fake_examples, make_batch
-from drjax import checkpoints, cli, train, train_metrics
+from drjax import checkpoints, cli, loading, train, train_metrics
 from drjax.configuration import load_config
 from drjax.errors import CheckpointError, ConfigError, DrjaxError, InputError
 from drjax.metrics_writer import MetricsWriter, read_jsonl
@@ -108,7 +108,7 @@ def test_fine_tuning_starts_from_the_other_workdirs_parameters(trained, tmp_path
     config = smoke_config(f"--config.train.init_from={trained[0]}", "--config.train.log_every=1")
     run(config, tmp_path / "tuned")
     first_loss = read_jsonl(tmp_path / "tuned")[0]["train/loss"]  # before step 1's update
-    model, params, _ = checkpoints.load_for_inference(trained[0])
+    model, params, _ = loading.load_for_inference(trained[0])
     batch = make_batch(config.seed, 0, batch_size=4, height=32, width=64)
     outputs = jax.jit(model.apply)({"params": params}, **train_metrics.model_inputs(batch))
     expected = train_metrics.score(outputs, batch, mode="multiplicative", max_depth=100.0)["loss"]
@@ -247,3 +247,14 @@ def test_depth_weighted_loss_is_depth_error_in_units_of_mean_depth():
     with pytest.raises(ConfigError, match="'depth' needs model.mode='multiplicative'"):
         train.compiled_train_step(smoke_config("--config.train.loss_weighting=depth",
                                                "--config.model.mode=additive"), None)
+
+
+def test_tasks_are_looked_up_by_name_and_old_config_form_still_works():
+    from drjax import tasks
+    from drjax.tasks import backbone, refiner
+
+    assert tasks.get_task("backbone") is backbone and tasks.get_task("refiner") is refiner
+    assert tasks.get_task() is refiner  # a config without config.task trains the refiner
+    assert tasks.get_task({"task": "backbone"}) is backbone and tasks.get_task({}) is refiner
+    with pytest.raises(ConfigError, match="config.task must be one of"):
+        tasks.get_task("segmenter")

@@ -9,7 +9,8 @@ in pixels *filled so that every pixel is > 0* (use `fill_invalid_along_rows`), b
 (H, W) uint8 (1 where the backbone matched before filling), plus an attribute `max_disparity`
 (pixels: the largest disparity it can report). A backbone that needs to know which example it
 is looking at (e.g. one reading precomputed files) sets `needs_example_id = True` and is called
-with the keyword `example_id=`.
+with the keyword `example_id=`. `drjax.backbones.custom.from_callable(fn, max_disparity=...)`
+wraps a plain function (a PyTorch model, say) into one (docs/YOUR_BACKBONE.md).
 """
 
 from __future__ import annotations
@@ -42,6 +43,9 @@ def make_backbone(name: str, *, backbone_dir=None, checkpoint=None, **options):
     (`backbone_dir`); "learned": drjax's own stereo network, DrStereo, with the weights in
     `checkpoint` (a weights folder or a backbone training workdir; None = the shipped weights).
     """
+    # Each backbone's stack loads only when one is built: a pool of SGBM workers needs no Flax
+    # or weights, the learned backbone no OpenCV matcher (and this package's __init__ must not
+    # import its own submodules that import it back).
     if name == "learned":
         from drjax.backbones.learned import LearnedBackbone
 

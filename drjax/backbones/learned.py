@@ -13,10 +13,13 @@ from __future__ import annotations
 import functools
 import pathlib
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from drjax import weights_folder
-from drjax.errors import CheckpointError, InputError
+from drjax import checkpoints, configuration, weights_folder
+from drjax.backbones.stereo_net import DOWNSAMPLE, MIN_SIZE, UNSET_MEANS, DrStereo, backbone_output
+from drjax.errors import CheckpointError, ConfigError, InputError
 
 WEIGHTS_DIR = pathlib.Path(__file__).parent / "weights"
 MANIFEST_NAME = weights_folder.MANIFEST_NAME
@@ -26,15 +29,71 @@ REINSTALL_HINT = ("reinstall drjax (pip install --force-reinstall drjax) or retr
                   "with `bash launch/train_backbone.sh`")
 
 
+# The config.model keys of task "backbone": DrStereo's options.
+MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width",
+              "in_view_channels", "context_refine", "context_widths", "stacked_aggregation",
+              "edge_refine", "edge_refine_width", "mode_window", "mode_threshold")
+
+def config_values(model_config) -> dict:
+    """A model section (ConfigDict or mapping) as a plain dict."""
+    return dict(model_config.to_dict() if hasattr(model_config, "to_dict") else model_config)
+
+
+def build_model(model_config):
+    """The DrStereo that `config.model` describes; ConfigError on unknown keys or bad values."""
+    values = config_values(model_config)
+    unset = UNSET_MEANS  # a key the config leaves out
+    unknown = sorted(set(values) - set(MODEL_KEYS))
+    if unknown:
+        raise ConfigError(f"config.model has unknown keys {unknown} for task 'backbone'; known "
+                          f"keys: {MODEL_KEYS}")
+    max_disparity = values.get("max_disparity", unset["max_disparity"])
+    if (not isinstance(max_disparity, int | float) or max_disparity <= 0
+            or int(max_disparity) != max_disparity or int(max_disparity) % DOWNSAMPLE):
+        raise ConfigError(f"config.model.max_disparity must be a positive multiple of "
+                          f"{DOWNSAMPLE} pixels, got {max_disparity!r}")
+    features = tuple(int(v) for v in values.get("feature_widths", unset["feature_widths"]))
+    hourglass = tuple(int(v) for v in values.get("hourglass_widths", unset["hourglass_widths"]))
+    if len(features) != 2 or len(hourglass) != 4 or min(features + hourglass) <= 0:
+        raise ConfigError("config.model.feature_widths needs 2 and hourglass_widths 4 positive "
+                          f"widths, got {features} and {hourglass}")
+    refine_width = int(values.get("refine_width", unset["refine_width"]))
+    if refine_width <= 0:
+        raise ConfigError(f"config.model.refine_width must be > 0, got {refine_width}")
+    context = tuple(int(v) for v in values.get("context_widths", unset["context_widths"]))
+    if len(context) != 4 or min(context) <= 0:
+        raise ConfigError(f"config.model.context_widths needs 4 positive widths, got {context}")
+    edge_width = int(values.get("edge_refine_width", unset["edge_refine_width"]))
+    if edge_width <= 0:
+        raise ConfigError(f"config.model.edge_refine_width must be > 0, got {edge_width}")
+    mode_window = values.get("mode_window", unset["mode_window"])
+    if not isinstance(mode_window, int) or isinstance(mode_window, bool) or mode_window < 0:
+        raise ConfigError(f"config.model.mode_window must be an integer >= 0 (bins at 1/4 "
+                          f"resolution), got {mode_window!r}")
+    mode_threshold = values.get("mode_threshold", unset["mode_threshold"])
+    if (not isinstance(mode_threshold, int | float) or isinstance(mode_threshold, bool)
+            or not mode_threshold >= 0):
+        raise ConfigError(f"config.model.mode_threshold must be a number >= 0 (bins at 1/4 "
+                          f"resolution), got {mode_threshold!r}")
+    flag = {key: bool(values.get(key, unset[key])) for key in (
+        "refine", "in_view_channels", "context_refine", "stacked_aggregation", "edge_refine")}
+    return DrStereo(max_disparity=int(max_disparity), feature_widths=features,
+                    hourglass_widths=hourglass, refine_width=refine_width, context_widths=context,
+                    edge_refine_width=edge_width, mode_window=mode_window, **flag,
+                    mode_threshold=float(mode_threshold))
+
+
+def model_defaults() -> dict:
+    """The value each MODEL_KEYS key means when a config leaves it out (UNSET_MEANS)."""
+    return {k: UNSET_MEANS[k] for k in MODEL_KEYS}
+
+
 def _read_manifest(folder: pathlib.Path) -> dict:
     return weights_folder.read_manifest(folder, architecture=ARCHITECTURE, what="backbone")
 
 
 def parameter_template(model):
     """The parameter tree of `model` (shapes only matter), for checking and restoring."""
-    import jax
-    import jax.numpy as jnp
-
     size = (1, 64, 64, 3)
     shapes = jax.eval_shape(lambda: model.init(jax.random.key(0), jnp.zeros(size),
                                                jnp.zeros(size))["params"])
@@ -42,9 +101,6 @@ def parameter_template(model):
 
 
 def _load_weights_folder(folder: pathlib.Path):
-    from drjax.errors import ConfigError
-    from drjax.tasks.backbone import build_model
-
     manifest = _read_manifest(folder)
     try:
         model = build_model(manifest["model"])
@@ -57,14 +113,13 @@ def _load_weights_folder(folder: pathlib.Path):
 
 
 def _load_workdir(workdir: pathlib.Path):
-    from drjax import checkpoints, tasks
-
     saved = checkpoints.read_config(workdir)
-    if tasks.task_name(saved) != "backbone":
+    if configuration.task_name(saved) != "backbone":
         raise CheckpointError(
-            f"{workdir}: holds a checkpoint of task {tasks.task_name(saved)!r}, not a learned "
-            "stereo backbone (train one with configs/backbone_synthetic.py)")
-    model, params, config = checkpoints.load_for_inference(workdir)
+            f"{workdir}: holds a checkpoint of task {configuration.task_name(saved)!r}, not a "
+            "learned stereo backbone (train one with configs/backbone_synthetic.py)")
+    params, config = checkpoints.restore_params(workdir)
+    model = build_model(config.model)
     manifest = {"architecture": ARCHITECTURE, "model": config.model.to_dict(),
                 "source": str(workdir)}
     return model, params, manifest
@@ -122,8 +177,6 @@ def _load(checkpoint: str | None, version: tuple):
 
 @functools.lru_cache(maxsize=4)
 def _predict_fn(model):
-    import jax
-
     @jax.jit
     def predict(params, left, right):
         return model.apply({"params": params}, left, right)["disparity"]
@@ -182,8 +235,6 @@ class LearnedBackbone:
                 "max_disparity": self.max_disparity, "weights": self.fingerprint}
 
     def __call__(self, left, right, calibration=None):
-        from drjax.backbones.stereo_net import MIN_SIZE, backbone_output
-
         left, right = np.asarray(left), np.asarray(right)
         if left.shape != right.shape or left.ndim != 3 or left.shape[-1] != 3:
             raise ValueError(f"the learned backbone needs two (H, W, 3) images of one size, got "
@@ -201,11 +252,18 @@ class LearnedBackbone:
         return np.asarray(disparity, np.float32), np.asarray(valid, np.uint8)
 
 
+def recorded_on_weights(record, checkpoint) -> bool:
+    """Whether a backbone record (a refiner's or a data set's: "checkpoint" and, if recorded,
+    "weights") names the learned-backbone weights in `checkpoint` (None = shipped)."""
+    record = record or {}
+    current = weights_fingerprint(checkpoint) if record.get("weights") else None
+    return checkpoints.same_backbone_weights(record.get("checkpoint"), checkpoint,
+                                             fingerprints=(record.get("weights"), current))
+
+
 def package_weights(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
     """Writes the latest checkpoint of a backbone training `workdir` as a weights folder
     (params.msgpack + manifest.json with the model config, step and `extra`) in `out_dir`."""
-    from drjax import checkpoints
-
     _, params, _ = _load_workdir(pathlib.Path(workdir))
     saved = checkpoints.read_config(workdir)
     return weights_folder.write(out_dir, params, {

@@ -33,6 +33,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from drjax.backbones.fill import MIN_DISPARITY
 from drjax.models.layers import Upsample2x
 from drjax.warp import warp_right_to_left
 
@@ -133,8 +134,6 @@ def backbone_output(disparity: jax.Array, max_disparity: float) -> tuple[jax.Arr
       (disparity clamped to >= MIN_DISPARITY px so depth is finite everywhere, valid bool
       (..., H, W): the match x - d lies inside the right image and d < max_disparity).
     """
-    from drjax.backbones.fill import MIN_DISPARITY
-
     columns = jax.lax.broadcasted_iota(disparity.dtype, disparity.shape, disparity.ndim - 1)
     valid = (columns - disparity >= 0) & (disparity < max_disparity)
     return jnp.maximum(disparity, MIN_DISPARITY), valid
@@ -279,6 +278,17 @@ class StackedAggregation(nn.Module):
                        kernel_init=nn.initializers.zeros)(up0)
 
 
+# What a config.model key means when a config leaves it out (and every training run saved
+# before the key existed does): the value DrStereo had before it defaulted to the shipped
+# network, so that a saved config or manifest builds the network it trained.
+UNSET_MEANS = {"max_disparity": 192, "feature_widths": (32, 64),
+               "hourglass_widths": (64, 96, 128, 160), "refine": True, "refine_width": 16,
+               "in_view_channels": False, "context_refine": False,
+               "context_widths": (16, 24, 32, 48), "stacked_aggregation": False,
+               "edge_refine": False, "edge_refine_width": 16, "mode_window": 0,
+               "mode_threshold": 0.0}
+
+
 class DrStereo(nn.Module):
     """Rectified pair -> left-view disparity (px).
 
@@ -298,25 +308,26 @@ class DrStereo(nn.Module):
       edge_refine: add the full-resolution EdgeRefinement last.
       edge_refine_width: channels of that refinement.
       mode_window: soft-argmin over only the bins within this many 1/4-resolution bins of
-        the most likely one (`soft_argmin`); 0, the default, is the plain soft-argmin that
-        weights before it was added were trained with. It has no weights: the same
-        parameters run with any value.
+        the most likely one (`soft_argmin`); 0 is the plain soft-argmin that weights before
+        stage 18 were trained with. It has no weights: the same parameters run with any value.
       mode_threshold: with `mode_window`, use the windowed soft-argmin only where it differs
         from the full one by more than this many bins (0: everywhere).
     """
 
+    # The defaults are the shipped network (configs/backbone_synthetic.py, stage 20); the
+    # stages before it turn the later additions off (UNSET_MEANS).
     max_disparity: int = 192
-    feature_widths: tuple[int, int] = (32, 64)
-    hourglass_widths: tuple[int, int, int, int] = (64, 96, 128, 160)
+    feature_widths: tuple[int, int] = (24, 48)
+    hourglass_widths: tuple[int, int, int, int] = (48, 64, 96, 128)
     refine: bool = True
     refine_width: int = 16
-    in_view_channels: bool = False
-    context_refine: bool = False
+    in_view_channels: bool = True
+    context_refine: bool = True
     context_widths: tuple[int, int, int, int] = (16, 24, 32, 48)
-    stacked_aggregation: bool = False
-    edge_refine: bool = False
+    stacked_aggregation: bool = True
+    edge_refine: bool = True
     edge_refine_width: int = 16
-    mode_window: int = 0
+    mode_window: int = 3
     mode_threshold: float = 0.0
 
     @nn.compact

@@ -8,6 +8,9 @@ The learned side loads the shipped weights (checkpoint None) or a weights folder
 training workdir. When the shipped weights are missing it times a DrStereo of the default
 config (drjax.tasks.backbone.build_model({})) with random weights instead and says so in
 `info["weights"]`: the network's cost does not depend on its weights.
+
+Each side imports its own stack inside its functions (OpenCV for SGBM, Flax and the weights for
+the learned one), so an SGBM worker process never loads JAX's network code.
 """
 
 from __future__ import annotations

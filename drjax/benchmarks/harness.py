@@ -401,9 +401,8 @@ def format_backbone_table(section: dict) -> str:
 
 def write_json(result: dict, path: Path) -> None:
     """Write atomically: a temp file in the same folder, then os.replace."""
+    from drjax.atomic_files import atomic_write
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, suffix=".tmp", delete=False) as tmp:
-        json.dump(result, tmp, indent=2)
-    os.chmod(tmp.name, 0o644)  # NamedTemporaryFile creates 0600
-    os.replace(tmp.name, path)
+    atomic_write(path, json.dumps(result, indent=2), mode=0o644)  # readable like any result

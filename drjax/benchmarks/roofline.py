@@ -34,7 +34,7 @@ def roofline_points(result: dict) -> dict:
 
 def plot_roofline(result: dict, path: Path) -> Path:
     """Bar chart of achieved GFLOP/s per workload and framework under the matmul roof (PNG)."""
-    import matplotlib
+    import matplotlib  # about a second to import: only when a chart is drawn
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

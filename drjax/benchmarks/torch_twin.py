@@ -3,11 +3,16 @@
 Layers mirror `drjax.models.unet.UNet`: per level two 3x3 convs (padding 1) + ReLU, 2x2 max-pool,
 2x2 stride-2 transposed-conv upsampling, concatenation [upsampled, skip], 1x1 head. Channels-last
 memory format, which is PyTorch's fastest CPU layout here (MEASURED: 3.4 s vs 5.0 s NCHW).
-Only the benchmark imports this module; torch is never a dependency of drjax.
+Only the benchmark imports this module; torch is never a dependency of drjax. Run directly, it
+prints the twin's parameter count and times a few channels-last train steps:
+
+    python -m drjax.benchmarks.torch_twin --batch 4 --height 256 --width 512 --steps 3
 """
 
 from __future__ import annotations
 
+import argparse
+import statistics
 import time
 
 import torch
@@ -167,3 +172,21 @@ class TorchSide:
         if self.device.type == "cuda":
             return int(torch.cuda.max_memory_allocated())
         return None
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description="Times the PyTorch twin's train step.")
+    parser.add_argument("--batch", type=int, default=4)
+    parser.add_argument("--height", type=int, default=256)
+    parser.add_argument("--width", type=int, default=512)
+    parser.add_argument("--steps", type=int, default=3)
+    args = parser.parse_args(argv)
+    side = TorchSide(wl.Workload("train", args.batch, args.height, args.width))
+    side.setup()
+    times = side.run(args.steps)
+    print(f"parameters {side.info['parameters']:,}; median train step "
+          f"{statistics.median(times):.3f} s on {side.info['device']}")
+
+
+if __name__ == "__main__":
+    main()

@@ -73,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("the backbone task runs with --framework sgbm or learned, and only it")
 
     start = time.perf_counter()
+    # Imported here, not at the top: the side's framework import is part of what is timed
+    # (import_s), and a worker loads only its own framework.
     if __package__:
         from . import workload as wl
     else:

@@ -9,6 +9,7 @@ edge-padded to a multiple of 8 as `DepthRefiner` pads, and cropped back.
 from __future__ import annotations
 
 import dataclasses
+import platform
 
 import numpy as np
 
@@ -46,8 +47,6 @@ def cpu_name() -> str:
                     return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    import platform
-
     return platform.processor() or "unknown cpu"
 
 

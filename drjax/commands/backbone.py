@@ -24,6 +24,10 @@ def configure(parser):
     evaluate.add_argument("--max-depth", type=float, default=100.0)
     evaluate.add_argument("--middlebury", metavar="DIR",
                           help="Middlebury v2 scenes (e.g. shared/data/middlebury-v2)")
+    evaluate.add_argument("--middlebury-scale", type=int, action="append", metavar="K",
+                          help="--middlebury: score the scenes enlarged K times (ground truth "
+                          "and SGBM's search range times K; repeatable, default 1); K > 1 is "
+                          "reported as middlebury_xK")
     evaluate.add_argument("--publish", metavar="MARKDOWN", action="append", default=[],
                           help="also write the targets table into this markdown file, e.g. "
                           "docs/RESULTS.md (its earlier table is replaced; repeatable)")
@@ -47,6 +51,8 @@ def configure(parser):
     compare.add_argument("--height", type=int, default=192)
     compare.add_argument("--width", type=int, default=384)
     compare.add_argument("--max-depth", type=float, default=100.0)
+    compare.add_argument("--world", choices=("classic", "rich", "mixed"), default="classic",
+                         help="the synthetic world to render (drjax prepare --world)")
     package = sub.add_parser(
         "package", help="write a backbone training run as a weights folder with its manifest")
     package.add_argument("--workdir", required=True, help="drjax train --workdir of the backbone")
@@ -74,13 +80,19 @@ REGION_FIGURE_ROWS = 4  # held-out pairs drawn in backbone_regions.png
 
 
 def run_evaluate(args) -> dict:
-    from drjax.backbones import make_backbone, report
+    from drjax import backbone_report as report
+    from drjax.backbones import make_backbone
     from drjax.data import pipeline
     from drjax.evaluate import write_json, write_text_atomic
     from drjax.experiments import _common
 
     out = pathlib.Path(args.out)
     bench = _read_json(args.bench, "--bench") if args.bench else None  # refused before any work
+    scales = getattr(args, "middlebury_scale", None) or [1]
+    if not args.middlebury and getattr(args, "middlebury_scale", None):
+        raise ValueError("--middlebury-scale only applies with --middlebury")
+    if any(k < 1 for k in scales):
+        raise ValueError(f"--middlebury-scale must be an integer >= 1, got {scales}")
     backbone = make_backbone("learned", checkpoint=args.backbone_checkpoint)
     data_dir = _common.prepare_once(
         out / "data" / "synthetic", source="synthetic", num_examples=args.num_examples,
@@ -107,18 +119,25 @@ def run_evaluate(args) -> dict:
             "left image", "regions: interior grey, edge yellow, occluded blue, out of view red",
             f"|error| learned (white >= {report.ERROR_DISPLAY_MAX:g} px)", "|error| SGBM"))
         text += f"\nRegions and error maps of the first held-out pairs: {figure.name}\n"
-    if args.middlebury:
-        middlebury = _common.prepare_once(out / "data" / "middlebury", source="middlebury-v2",
-                                          root=str(args.middlebury), num_folds=4,
-                                          test_fraction=0.0, backbone="sgbm")
-        results["middlebury"] = report.compare_backbones(
+    for scale in dict.fromkeys(scales) if args.middlebury else ():
+        key = "middlebury" if scale == 1 else f"middlebury_x{scale}"
+        # SGBM searches k times as far on scenes k times larger: the same search, enlarged.
+        enlarged = {} if scale == 1 else {
+            "upsample": scale, "backbone_options": {"num_disparities": 128 * scale}}
+        middlebury = _common.prepare_once(out / "data" / key.replace("_", "-"),
+                                          source="middlebury-v2", root=str(args.middlebury),
+                                          num_folds=4, test_fraction=0.0, backbone="sgbm",
+                                          **enlarged)
+        results[key] = report.compare_backbones(
             backbone, pipeline.iterate_examples(middlebury, split="all"),
             max_depth=args.max_depth, reference="sgbm")
-        text += "\n" + report.markdown(results["middlebury"], reference="sgbm",
-                                       title="Middlebury v2 scenes, zero-shot (mean of scenes)")
+        size = "" if scale == 1 else f" enlarged x{scale} (disparities x{scale})"
+        text += "\n" + report.markdown(results[key], reference="sgbm",
+                                       title=f"Middlebury v2 scenes{size}, zero-shot (mean of "
+                                       "scenes)")
         text += "\n| scene | EPE learned | EPE SGBM | D1-3px learned | D1-3px SGBM |\n"
         text += "|---|---|---|---|---|\n"
-        for row in results["middlebury"]["rows"]:
+        for row in results[key]["rows"]:
             text += (f"| {row['id']} | {row['learned']['epe']:.2f} | {row['sgbm']['epe']:.2f} | "
                      f"{100 * row['learned']['d1_3px']:.1f} % | "
                      f"{100 * row['sgbm']['d1_3px']:.1f} % |\n")
@@ -231,8 +250,9 @@ def _weights_name(weights: str) -> str:
 def _trained_seeds(weights: str) -> set[int]:
     """The data seeds `weights` (or what it was fine-tuned from) were trained on, as far as
     their manifest or training config records them."""
+    from drjax import backbone_compare as paired
     from drjax import checkpoints
-    from drjax.backbones import learned, paired
+    from drjax.backbones import learned
 
     folder = learned.WEIGHTS_DIR if weights == "shipped" else pathlib.Path(weights)
     if (folder / learned.MANIFEST_NAME).is_file():
@@ -243,7 +263,8 @@ def _trained_seeds(weights: str) -> set[int]:
 
 
 def run_compare(args) -> dict:
-    from drjax.backbones import make_backbone, paired
+    from drjax import backbone_compare as paired
+    from drjax.backbones import make_backbone
     from drjax.errors import InputError
     from drjax.evaluate import write_json, write_text_atomic
 
@@ -272,7 +293,8 @@ def run_compare(args) -> dict:
     per_seed, pooled = {}, {"ids": [], "scores": {name: [] for name in weights}}
     for seed in args.seed:
         examples = paired.synthetic_examples(seed, args.num_examples, height=args.height,
-                                             width=args.width)
+                                             width=args.width,
+                                             world=getattr(args, "world", "classic"))
         scored = paired.score_weights(backbones, examples, max_depth=args.max_depth)
         per_seed[seed] = scored
         pooled["ids"] += [f"{seed}/{image}" for image in scored["ids"]]
@@ -288,11 +310,14 @@ def run_compare(args) -> dict:
 
     result = {"weights": weights, "warnings": warnings, "machine": _machine(),
               "protocol": {"max_depth": args.max_depth, "size": [args.height, args.width],
+                           "world": getattr(args, "world", "classic"),
                            "num_examples_per_seed": args.num_examples, "per_image_means": True},
               "seeds": {str(seed): {**differences(scored["scores"], f"seed {seed}"),
                                     "rows": scored}
                         for seed, scored in per_seed.items()}}
-    text = f"## Paired comparison against {baseline} ({args.height}x{args.width}, depth <= " \
+    world = getattr(args, "world", "classic")
+    text = f"## Paired comparison against {baseline} ({args.height}x{args.width}, " \
+           f"{'' if world == 'classic' else world + ' world, '}depth <= " \
            f"{args.max_depth:g} m)\n\n" + "".join(f"warning: {w}\n\n" for w in warnings)
     for seed in args.seed:
         text += paired.markdown(result["seeds"][str(seed)], title=f"seed {seed}")

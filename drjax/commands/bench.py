@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-SECTIONS = ("backbone",)
+SECTIONS = ("backbone", "long_batch")
 
 
 def configure(parser):
@@ -20,7 +20,13 @@ def configure(parser):
     parser.add_argument("--only", choices=SECTIONS, default=None,
                         help="run one section alone: 'backbone' times SGBM and the learned "
                              "backbone at 192x384 and 375x1242 and the learned backbone's "
-                             "peak memory (no PyTorch, no roofline)")
+                             "peak memory (no PyTorch, no roofline); 'long_batch' runs "
+                             "`drjax infer` over --pairs synthetic pairs and reports its peak "
+                             "resident memory after 100 pairs and at the end")
+    parser.add_argument("--pairs", type=int, default=1000,
+                        help="--only long_batch: pairs of mixed sizes (default 1000)")
+    parser.add_argument("--pair-sizes", choices=("small", "real"), default="small",
+                        help="--only long_batch: about 100x180 px (default) or 375x450 px")
     parser.add_argument("--no-backbone", action="store_true",
                         help="skip the backbone section of the full benchmark")
     parser.add_argument("--backbone-checkpoint", default=None, metavar="DIR",
@@ -50,6 +56,17 @@ def run(args) -> int:
                               "(or pass --no-torch)")
     from drjax.benchmarks import harness
 
+    if args.only == "long_batch":
+        from drjax.benchmarks import long_batch
+
+        if args.pairs < 1:
+            raise ConfigError(f"--pairs must be at least 1, got {args.pairs}")
+        result = long_batch.run_long_batch_only(
+            long_batch.LongBatchConfig(pairs=args.pairs, sizes=args.pair_sizes))
+        harness.write_json(result, args.out)
+        print(long_batch.format_long_batch_table(result["long_batch"]))
+        print(f"wrote {args.out}")
+        return 0
     overrides = {"torch": torch_wanted, "backbone": not args.no_backbone,
                  "backbone_checkpoint": args.backbone_checkpoint}
     if args.rounds is not None:

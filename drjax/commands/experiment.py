@@ -1,4 +1,5 @@
-"""`drjax experiment {ablation,quadratic,shading,cross-calibration,one-step,results} --out DIR`.
+"""`drjax experiment {ablation,quadratic,shading,cross-calibration,one-step,results,paper}
+--out DIR`.
 
 Each runs from nothing on the embedded default (synthetic world + SGBM): it prepares the data set
 and trains the model unless --data-dir / --checkpoint are given, and reuses what an earlier run
@@ -14,7 +15,10 @@ EXPERIMENTS = {
     "cross-calibration": "a model trained on one camera, evaluated on another f*b",
     "one-step": "learned backbone + DR vs the backbone fine-tuned on depth, same compute "
                 "(Table 3; the refiner's --config defaults to synthetic_paper)",
-    "results": "everything, plus Middlebury k-fold, into RESULTS.md",
+    "results": "everything, plus Middlebury k-fold, into RESULTS.md: a quick smoke run of the "
+               "pipeline at a budget of minutes, not results (those are `experiment paper`)",
+    "paper": "the paper's comparisons (Tables 1, 3, 4, Figs 1, 2) on the sealed test set: five "
+             "arms, training seeds, 95-percent intervals and verdicts; rerun to resume",
 }
 
 
@@ -44,6 +48,9 @@ def configure(parser):
     sub = parser.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
     for name, summary in EXPERIMENTS.items():
         child = sub.add_parser(name, help=summary, description=summary)
+        if name == "paper":
+            _paper_options(child)
+            continue
         _common_options(child)
         if name not in ("ablation", "results", "one-step"):
             child.add_argument("--checkpoint", metavar="WORKDIR",
@@ -65,8 +72,11 @@ def configure(parser):
             child.add_argument("--backbone-override", action="append", default=[],
                                metavar="KEY=VALUE",
                                help="override of the backbone fine-tuning config "
-                               "(configs/backbone_synthetic.py), e.g. train.batch_size=8")
+                               "(configs/backbone_synthetic.py:stage=1), e.g. train.batch_size=8")
         if name == "results":
+            child.add_argument("--quick", action="store_true",
+                               help="say so: this command is always the quick smoke run (its "
+                               "--steps budget); the paper's comparisons are `experiment paper`")
             child.add_argument("--middlebury", metavar="DIR",
                                help="Middlebury v2 scenes to cross-validate on (4-fold)")
             child.add_argument("--kfold-steps", type=int, default=100,
@@ -81,13 +91,64 @@ def configure(parser):
     parser.epilog = "Config overrides apply to every training run: --config.train.batch_size=4"
 
 
+def _paper_options(parser):
+    from drjax.experiments.paper import ARMS
+
+    parser.add_argument("--out", required=True, metavar="DIR", help="results folder (resumable)")
+    parser.add_argument("--quick", action="store_true",
+                        help="tiny sizes and steps: a smoke run of the pipeline, not results")
+    parser.add_argument("--publish", metavar="DOCS_DIR",
+                        help="also write DOCS_DIR/paper_comparisons.json, DOCS_DIR/paper/*.png "
+                        "and the section in DOCS_DIR/RESULTS.md (e.g. docs/learned)")
+    parser.add_argument("--arms", metavar="LIST", default=None,
+                        help=f"comma-separated arms among {','.join(ARMS)} (default: all)")
+    parser.add_argument("--budget", metavar="N|auto", default="auto",
+                        help="optimizer steps of every arm, or auto: from M's validation curve")
+    parser.add_argument("--training-seeds", type=int, default=2, metavar="K",
+                        help="training seeds per arm (default 2)")
+    parser.add_argument("--backbone-checkpoint", default=None,
+                        help="learned-backbone weights folder or workdir (default: shipped)")
+    parser.add_argument("--height", type=int, help="scene height, px (default 192; quick 64)")
+    parser.add_argument("--width", type=int, help="scene width, px (default 384; quick 128)")
+    parser.add_argument("--max-depth", type=float, default=100.0, metavar="M")
+
+
+def run_paper(args, overrides) -> int:
+    import sys
+
+    from drjax.experiments import paper, results
+
+    setup = paper.Paper(
+        out=args.out, quick=args.quick, arms=paper.parse_arms(args.arms),
+        budget=paper.parse_budget(args.budget), training_seeds=args.training_seeds,
+        backbone_checkpoint=args.backbone_checkpoint, overrides=overrides, height=args.height,
+        width=args.width, max_depth=args.max_depth,
+        command="drjax " + results.shown_command(sys.argv[1:]))
+    paper.run_paper(setup, publish=args.publish)
+    print(setup.out / "PAPER.md")
+    if args.quick:
+        print(f"(--quick: {paper.SMOKE_LABEL})")
+    return 0
+
+
 def run(args) -> int:
+    from drjax import folder_lock
+
+    # One writer per results folder: a second experiment on it is refused at once (the
+    # trainings inside lock their own workdirs; the lock is re-entrant within a process).
+    with folder_lock.hold(args.out, f"drjax experiment {args.experiment}"):
+        return _run(args)
+
+
+def _run(args) -> int:
     from drjax import configuration
-    from drjax.experiments import default
+    from drjax.experiments import embedded as default
 
     overrides, rest = configuration.split_overrides(getattr(args, "config_overrides", []))
     if rest:
         raise ValueError(f"unrecognized arguments: {' '.join(rest)}")
+    if args.experiment == "paper":
+        return run_paper(args, overrides)
     if args.steps is not None:
         overrides.append(f"train.steps={args.steps}")
     if args.experiment == "one-step":

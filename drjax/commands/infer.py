@@ -66,11 +66,11 @@ def choose_backbone(args, warn=None):
     Without --backbone it is the one recorded in the refiner checkpoint; a backbone other than
     the recorded one is used as asked, with one warning naming both.
     """
-    from drjax import checkpoints
-    from drjax.backbones import make_backbone
+    from drjax import loading
+    from drjax.backbones import learned, make_backbone
 
     warn = warn or (lambda text: print(f"drjax infer: warning: {text}", file=sys.stderr))
-    record = checkpoints.read_backbone_record(args.checkpoint) or {}
+    record = loading.read_backbone_record(args.checkpoint) or {}
     recorded = record.get("name")
     if args.backbone_checkpoint is not None and args.disparity:
         raise ValueError("--backbone-checkpoint applies to --backbone learned, not --disparity")
@@ -85,7 +85,7 @@ def choose_backbone(args, warn=None):
             raise ValueError("--backbone-checkpoint only applies to --backbone learned")
     if recorded and (chosen != recorded or (
             chosen == "learned"
-            and not checkpoints.recorded_on_weights(record, checkpoint))):
+            and not learned.recorded_on_weights(record, checkpoint))):
         def describe(name, weights):
             return f"{name!r}" + (f" ({weights or 'shipped weights'})" if name == "learned" else "")
 
@@ -99,29 +99,36 @@ def choose_backbone(args, warn=None):
     return None
 
 
-def run(args) -> int:
+def _refine_all(args, pairs, skipped, *, formats, camera):
     from tqdm import tqdm
 
-    from drjax import infer, writers
-
-    formats = writers.check_formats([f.strip() for f in args.format.split(",") if f.strip()])
-    camera = _camera(args)
-    pairs, skipped = infer.match_pairs(args.left, args.right, disparity=args.disparity,
-                                       calibration=args.calib)
-    infer.prepare_output_dir(args.out)  # fail before the model loads
-
-    from drjax.checkpoints import load_for_inference
+    from drjax import infer
+    from drjax.loading import load_for_inference
 
     model, params, _ = load_for_inference(args.checkpoint)
     refiner = infer.BatchRefiner(model, params, batch_size=args.batch_size)
     backbone = choose_backbone(args)
     with tqdm(total=len(pairs), unit="pair", desc="drjax infer", disable=None,
               file=sys.stderr) as bar:
-        report = infer.infer_files(
+        return infer.infer_files(
             pairs, refiner=refiner, camera=camera, out_dir=args.out, formats_=formats,
             save_backbone=args.save_backbone, backbone=backbone, fail_fast=args.fail_fast,
             skip_existing=args.skip_existing, skipped=skipped, on_progress=bar.update,
         )
+
+
+def run(args) -> int:
+    from drjax import folder_lock, infer, writers
+
+    formats = writers.check_formats([f.strip() for f in args.format.split(",") if f.strip()])
+    camera = _camera(args)
+    pairs, skipped = infer.match_pairs(args.left, args.right, disparity=args.disparity,
+                                       calibration=args.calib)
+    # Held before a killed run's temporaries are removed: a second run on --out is refused
+    # at once, without touching the first one's files.
+    with folder_lock.hold(infer.check_output_dir(args.out), "drjax infer"):
+        infer.prepare_output_dir(args.out)  # fail before the model loads
+        report = _refine_all(args, pairs, skipped, formats=formats, camera=camera)
     for problem in report.skipped:
         print(f"drjax infer: skipped {problem.name}: {problem.reason}", file=sys.stderr)
     kept = f", kept {len(report.kept)} finished earlier" if report.kept else ""

@@ -5,7 +5,11 @@ ACCEPTS_CONFIG_OVERRIDES = True
 
 def configure(parser):
     parser.add_argument("--checkpoint", required=True, metavar="WORKDIR",
-                        help="the pretrained run to fine-tune from (config.train.init_from)")
+                        help="the pretrained run to fine-tune from (config.train.init_from): a "
+                             "workdir, a refiner weights folder, or 'shipped'")
+    parser.add_argument("--folds", type=int, metavar="K",
+                        help="the number of folds expected (the paper's KITTI protocol: 10); "
+                             "the data set's folds are fixed by `drjax prepare --num-folds K`")
     parser.add_argument("--data-dir", required=True, metavar="DIR",
                         help="a prepared data set; its examples' `fold` feature defines the folds")
     parser.add_argument("--out", required=True, metavar="DIR",
@@ -32,7 +36,7 @@ def run(args) -> int:
     report = kfold.run_kfold(
         pretrained=args.checkpoint, data_dir=args.data_dir, out_dir=args.out,
         config=args.config, overrides=overrides, split=args.split, steps=args.steps,
-        max_depth=args.max_depth, max_disparity=args.max_disparity)
+        max_depth=args.max_depth, max_disparity=args.max_disparity, num_folds=args.folds)
     import pathlib
 
     print((pathlib.Path(args.out) / "kfold.md").read_text(), end="")

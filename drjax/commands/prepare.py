@@ -33,6 +33,17 @@ def configure(parser):
         default=None,
         help="synthetic: a sky at infinity above a random horizon (no ground truth)",
     )
+    parser.add_argument(
+        "--world", choices=("classic", "rich", "mixed"),
+        help="synthetic: classic (default: background plane, boxes, spheres), rich (floors, "
+        "roads, walls, tables, stairs, photographed and weak textures, unequal cameras) or "
+        "mixed (each scene one or the other, --mix-fraction rich)",
+    )
+    parser.add_argument("--mix-fraction", type=float,
+                        help="synthetic --world mixed: share of rich scenes (default 0.5)")
+    parser.add_argument("--texture-dir",
+                        help="synthetic rich world: photographs to texture with (default: "
+                        "scikit-image's sample photographs)")
     parser.add_argument("--num-folds", type=int, default=5)
     parser.add_argument("--test-fraction", type=float, default=0.2)
     parser.add_argument("--workers", type=int, help="processes (default: all cores)")
@@ -74,6 +85,16 @@ def configure(parser):
         default=192.0,
         help="--backbone files: the network's largest disparity, px",
     )
+    parser.add_argument(
+        "--disparity-scale", choices=("none", "auto"), default="none",
+        help="--backbone files: 'auto' resizes a disparity map of another size than its image "
+        "(a network run at half size) and multiplies it by the width ratio; 'none' refuses it",
+    )
+    parser.add_argument(
+        "--pfm-rows", choices=("bottom-up", "top-down"), default="bottom-up",
+        help="--backbone files: row order of .pfm disparities; 'top-down' for a writer that "
+        "stored the top row first (the PFM standard is bottom-up)",
+    )
 
 
 def run(args) -> int:
@@ -88,11 +109,16 @@ def run(args) -> int:
     elif args.backbone == "learned":
         backbone_options = {"checkpoint": args.backbone_checkpoint}
     else:
-        backbone_options = {"max_disparity": args.max_disparity}
+        backbone_options = {"max_disparity": args.max_disparity,
+                            "disparity_scale": args.disparity_scale, "pfm_rows": args.pfm_rows}
+    if args.backbone != "files" and (args.disparity_scale, args.pfm_rows) != ("none",
+                                                                             "bottom-up"):
+        raise ValueError("--disparity-scale and --pfm-rows only apply to --backbone files")
     if args.backbone_checkpoint is not None and args.backbone != "learned":
         raise ValueError("--backbone-checkpoint only applies to --backbone learned")
     options = dict(
-        focal=args.focal, baseline=args.baseline, doffs=args.doffs, mask=args.mask, sky=args.sky
+        focal=args.focal, baseline=args.baseline, doffs=args.doffs, mask=args.mask, sky=args.sky,
+        world=args.world, mix_fraction=args.mix_fraction, texture_dir=args.texture_dir,
     )
     if args.source == "folder":
         options.update(
@@ -123,6 +149,7 @@ def run(args) -> int:
         backbone_options=backbone_options,
         runner=args.runner,
         beam_options=args.beam_option,
+        on_summary=lambda line: print(f"drjax prepare: {line}", flush=True),
         **options,
     )
     from drjax.data.pipeline import dataset_info

@@ -28,15 +28,25 @@ def run(args) -> int:
     if rest:
         raise ValueError(f"unrecognized arguments: {' '.join(rest)}")
     config = configuration.load_config(args.config, overrides)
-    distributed.maybe_initialize(
+    several = distributed.maybe_initialize(
         coordinator_address=args.coordinator_address, num_processes=args.num_processes,
         process_id=args.process_id, force=args.distributed,
     )
-    import jax
+    from drjax import folder_lock
 
-    from drjax.train import train_and_evaluate
+    chief = True
+    if several:
+        import jax
 
-    result = train_and_evaluate(config, args.workdir)
+        chief = jax.process_index() == 0
+    # Taken before the heavy imports so that a second run on a busy workdir is refused in
+    # about a second; train_and_evaluate holds the same lock again (re-entrant).
+    with folder_lock.hold(args.workdir, "drjax train", enabled=chief):
+        import jax
+
+        from drjax.train import train_and_evaluate
+
+        result = train_and_evaluate(config, args.workdir)
     if jax.process_index() == 0:
         shown = {k: v for k, v in result.items() if k.startswith("heldout/") or k == "step"}
         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"

@@ -8,7 +8,11 @@ shards. apache_beam is imported only when a pipeline is built.
 
 from __future__ import annotations
 
+import tensorflow_datasets as tfds
+
+from drjax.data import records
 from drjax.data.tfds_builder import DrjaxStereo
+from drjax.errors import ConfigError
 
 DATASET_NAME = "drjax_stereo_beam"
 
@@ -30,12 +34,10 @@ class _RecordFn:
         self._ready = False
 
     def __call__(self, task):
-        from drjax.data import prepare
-
         if not self._ready:
-            prepare._init_worker(self.reader, self.backbone_spec)
+            records.init_worker(self.reader, self.backbone_spec)
             self._ready = True
-        record = prepare._make_record(task)
+        record = records.make_record(task)
         return record["id"], record
 
 
@@ -60,15 +62,11 @@ def build_with_beam(
     temp, reader, backbone_spec, by_split, metadata, *, workers: int, beam_options=None
 ):
     """Builds the data set in `temp` with Beam; returns the folder holding dataset_info.json."""
-    try:
+    try:  # apache_beam is an optional extra, so it is imported only here and in the builder
         import apache_beam  # noqa: F401
         from apache_beam.options.pipeline_options import PipelineOptions
     except ImportError:
-        from drjax.errors import ConfigError
-
         raise ConfigError("the Beam runner needs apache-beam: pip install 'drjax[beam]'") from None
-    import tensorflow_datasets as tfds
-
     tfds.disable_progress_bar()
     options = PipelineOptions(list(beam_options or default_beam_options(workers)))
     builder = DrjaxStereoBeam(

@@ -7,15 +7,15 @@ half-written file under the final name.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-import os
 import pathlib
 import re
-import tempfile
 
 import cv2
 import numpy as np
 
+from drjax.atomic_files import atomic_write
 from drjax.errors import InputError
 from drjax.geometry import Calibration
 
@@ -23,19 +23,22 @@ from drjax.geometry import Calibration
 MAX_SIDE = 65536
 
 
+@contextlib.contextmanager
+def opencv_single_threaded():
+    """OpenCV without its thread pool inside the block: code that runs in the process that forks
+    `drjax prepare`'s workers must not start the pool, or the forked workers hang in their first
+    OpenCV call (the pool's threads do not survive the fork)."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(threads)
+
+
 def atomic_write_bytes(path, data: bytes) -> pathlib.Path:
     """Writes `data` to a temporary file beside `path`, then renames it onto `path`."""
-    path = pathlib.Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(path, data)
 
 
 def _read_bytes(path) -> bytes:

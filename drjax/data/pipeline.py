@@ -15,8 +15,10 @@ import json
 import pathlib
 from collections.abc import Iterator
 
+import jax
 import numpy as np
 
+from drjax.data.formats import atomic_write_bytes
 from drjax.errors import ConfigError, InputError
 
 INDEX_FILE = "drjax_index.json"
@@ -58,7 +60,7 @@ def dataset_info(data_dir) -> dict:
 def _data_source(path: pathlib.Path, split: str, *, decode=None):
     """TFDS's random-access source of `split`; `decode`: the only features to decode (the
     others stay encoded bytes, so reading ids and folds does not decode every image)."""
-    import tensorflow_datasets as tfds
+    import tensorflow_datasets as tfds  # seconds to import: only when a data set is read
 
     builder = tfds.builder_from_directory(str(path))
     decoders = None if decode is None else {
@@ -78,8 +80,6 @@ def _index(path: pathlib.Path, split: str) -> list[tuple[str, int]]:
 def write_index(data_dir) -> set[tuple[int, int]]:
     """Writes the (id, fold) list of each split, so fold filtering needs no pass over the data;
     returns the set of image shapes (H, W) seen."""
-    from drjax.data.formats import atomic_write_bytes
-
     path = pathlib.Path(data_dir)
     index, shapes = {}, set()
     for split in _present_splits(path):
@@ -210,13 +210,11 @@ def make_train_iterator(
     left/right (B, h, w, 3) float32 in [0, 1]; disparity_backbone, backbone_valid, disparity_gt,
     depth_gt, valid (B, h, w) float32; focal, baseline, doffs, max_disparity (B,) float32.
     It has get_state() / set_state(state) for exact resumption. num_epochs None = forever."""
-    import grain
+    import grain  # as tensorflow_datasets: checkpoints and train import this module unread
 
     if batch_size < 1:
         raise ConfigError(f"batch_size must be >= 1, got {batch_size}")
     if process_index is None or process_count is None:
-        import jax
-
         process_index = jax.process_index() if process_index is None else process_index
         process_count = jax.process_count() if process_count is None else process_count
     path = _dataset_dir(data_dir)

@@ -10,7 +10,9 @@ depend on the order files are listed or on the number of worker processes.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
+import importlib.util
 import json
 import multiprocessing
 import os
@@ -18,9 +20,16 @@ import pathlib
 import shutil
 import sys
 import uuid
+import zlib
 
 import numpy as np
+from tqdm import tqdm
 
+from drjax import disk_space, folder_lock, write_faults
+from drjax.backbones import run_backbone
+from drjax.data import pipeline, records
+from drjax.data.formats import atomic_write_bytes, encode_png, opencv_single_threaded
+from drjax.data.readers import open_reader
 from drjax.errors import ConfigError, InputError
 
 DATASET_NAME = "drjax_stereo"
@@ -49,54 +58,6 @@ def assign_splits(ids, *, num_folds: int, test_fraction: float) -> dict[str, tup
         else:
             result[example_id] = ("train", (position - n_test) % num_folds)
     return result
-
-
-# --- work done in each process ----------------------------------------------------------------
-
-_WORKER = {}
-
-
-def _init_worker(reader, backbone_spec):
-    import cv2
-
-    cv2.setNumThreads(1)  # one core per process: the pool already uses them all
-    _WORKER["reader"] = reader
-    _WORKER["backbone"] = _build_backbone(backbone_spec)
-
-
-def _build_backbone(spec):
-    if callable(spec):
-        return spec
-    from drjax.backbones import make_backbone
-
-    name, backbone_dir, options = spec
-    return make_backbone(name, backbone_dir=backbone_dir, **options)
-
-
-def _make_record(task):
-    example_id, fold = task
-    from drjax.backbones import run_backbone
-    from drjax.data.formats import encode_png
-
-    example = _WORKER["reader"].load(example_id)
-    backbone = _WORKER["backbone"]
-    disparity, backbone_valid = run_backbone(backbone, example)
-    calib = example.calibration
-    return {
-        "left": encode_png(example.left),
-        "right": encode_png(example.right),
-        "disparity_backbone": disparity.astype(np.float32),
-        "backbone_valid": backbone_valid.astype(np.uint8),
-        "disparity_gt": example.disparity_gt.astype(np.float32),
-        "depth_gt": example.depth_gt.astype(np.float32),
-        "valid": example.valid.astype(np.uint8),
-        "focal": np.float32(calib.focal),
-        "baseline": np.float32(calib.baseline),
-        "doffs": np.float32(calib.doffs),
-        "max_disparity": np.float32(backbone.max_disparity),
-        "id": example.id,
-        "fold": np.int64(fold),
-    }
 
 
 # --- the target folder ------------------------------------------------------------------------
@@ -156,7 +117,7 @@ def _install(built: pathlib.Path, target: pathlib.Path) -> None:
 # --- the entry point --------------------------------------------------------------------------
 
 
-def prepare_dataset(
+def _prepare_dataset(
     source: str,
     *,
     data_dir,
@@ -174,6 +135,7 @@ def prepare_dataset(
     backbone_options: dict | None = None,
     runner: str = "local",
     beam_options=None,
+    on_summary=None,
     **options,
 ) -> pathlib.Path:
     """Builds the prepared data set of `source` in `data_dir` and returns its path.
@@ -195,10 +157,10 @@ def prepare_dataset(
         checkpoint for learned: a weights folder or training workdir; None = shipped weights).
       runner: "local" (a process pool) or "beam" (TFDS's Apache Beam path; extra drjax[beam]).
       beam_options: Beam pipeline flags (default: DirectRunner, `workers` processes).
+      on_summary: called with one line saying what was matched (examples per split, and for
+        backbone "files" the disparity files found) before any pair is processed.
       **options: the reader's options (e.g. focal, baseline, mask, left_glob, calib).
     """
-    from drjax.data.readers import open_reader
-
     if runner not in ("local", "beam"):
         raise ConfigError(f"runner must be 'local' or 'beam', got {runner!r}")
     if int(num_folds) < 1:
@@ -228,7 +190,7 @@ def prepare_dataset(
             (backbone, backbone_dir, dict(backbone_options or {})),
             backbone,
         )
-    probe = _build_backbone(backbone_spec)  # fail on bad options before any work
+    probe = records.build_backbone(backbone_spec)  # fail on bad options before any work
     ids = reader.ids()
     assignment = assign_splits(ids, num_folds=int(num_folds), test_fraction=float(test_fraction))
     if num_examples is not None and source != "synthetic":
@@ -239,6 +201,11 @@ def prepare_dataset(
         split, fold = assignment[example_id]
         by_split[split].append((example_id, fold))
     by_split = {k: v for k, v in by_split.items() if v}
+    summary = _check_backbone_files(probe, reader, ids, sorted(assignment))
+    if on_summary is not None:
+        splits = ", ".join(f"{k} {len(v)}" for k, v in by_split.items())
+        on_summary(f"{source}{'' if root is None else ' in ' + str(root)}: {len(assignment)} "
+                   f"examples ({splits}; {int(num_folds)} folds){summary}")
 
     workers = max(1, min(int(workers or os.cpu_count() or 1), len(assignment)))
     if getattr(probe, "single_process", False):
@@ -256,14 +223,21 @@ def prepare_dataset(
         "num_folds": int(num_folds),
         "test_fraction": float(test_fraction),
         "seed": int(seed),
+        # The synthetic world's scene options (world, sky, ...): the scenes are those options
+        # and the seed; None for other sources.
+        "scene_options": dict(reader.scene_options) if source == "synthetic" else None,
+        "world": reader.config().world if source == "synthetic" else None,
         "num_examples": len(assignment),
         "image_shape": None,
     }
+    # Refuse now what the disk cannot hold, not after hours of backbone work.
+    disk_space.require_free(target.parent, estimated_bytes(reader, sorted(assignment)),
+                            f"the prepared data set ({len(assignment)} examples)")
     temp = target.parent / f"{_temp_prefix(target)}{os.getpid()}-{uuid.uuid4().hex[:6]}"
     temp.mkdir()
     try:
         if runner == "beam":
-            from drjax.data.beam import build_with_beam
+            from drjax.data.beam import build_with_beam  # TFDS's Beam path: the optional extra
 
             built = build_with_beam(
                 temp,
@@ -281,6 +255,72 @@ def prepare_dataset(
     finally:
         shutil.rmtree(temp, ignore_errors=True)
     return target
+
+
+@functools.wraps(_prepare_dataset)
+def prepare_dataset(source: str, *, data_dir, **options) -> pathlib.Path:
+    # One writer per data set: the lock sits beside the target (`.NAME.drjax.lock`), since the
+    # target folder itself is replaced by a rename at the end.
+    target = pathlib.Path(data_dir).expanduser().absolute()
+    with folder_lock.hold(target.parent, "drjax prepare", name=f".{target.name}.drjax.lock",
+                          subject=target), \
+            write_faults.translating(target, only=write_faults.DISK_ERRNOS, rename=True):
+        return _prepare_dataset(source, data_dir=data_dir, **options)
+
+
+# Bytes of a prepared data set beyond its examples (dataset_info, features, index, metadata).
+DATASET_OVERHEAD = 64 * 1024
+
+
+def estimated_bytes(reader, ids, *, samples: int = 3) -> int:
+    """Bytes the shards of `ids` will take: the encoded size of up to `samples` examples spread
+    over them (PNG images, zlib maps as TFDS stores them; the backbone's disparity counted as
+    raw float32, as a noisy map barely compresses), times the count, plus 10 % and
+    DATASET_OVERHEAD. Reads `samples` examples; runs no backbone."""
+    if not ids:
+        return DATASET_OVERHEAD
+    picked = sorted({ids[round(i * (len(ids) - 1) / max(samples - 1, 1))]
+                     for i in range(min(samples, len(ids)))})
+    import cv2
+
+    # OpenCV's thread pool, once started here (the synthetic reader remaps), deadlocks the
+    # worker processes forked next.
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        sizes = [_encoded_size(reader.load(example_id)) for example_id in picked]
+    finally:
+        cv2.setNumThreads(threads)
+    return int(np.mean(sizes) * len(ids) * 1.1) + DATASET_OVERHEAD
+
+
+def _encoded_size(example) -> int:
+    blank = np.zeros(example.left.shape[:2], np.float32)
+    maps = tuple(blank if m is None else m for m in (example.disparity_gt, example.depth_gt))
+    masks = (blank if example.valid is None else example.valid, blank)  # + backbone_valid
+    return (len(encode_png(example.left)) + len(encode_png(example.right)) + blank.size * 4
+            + sum(len(zlib.compress(np.asarray(m, np.float32).tobytes())) for m in maps)
+            + sum(len(zlib.compress(np.asarray(m, np.uint8).tobytes())) for m in masks) + 256)
+
+
+
+
+def _check_backbone_files(probe, reader, all_ids, ids) -> str:
+    """For a backbone reading files (`match`): pairs every example with its file and runs the
+    first example, so a missing, extra or wrongly sized file stops the run before any work;
+    returns the summary's backbone part ("" for other backbones)."""
+    if not hasattr(probe, "match"):
+        return ""
+    matched = probe.match(ids, all_ids=all_ids)
+    if ids:
+        with opencv_single_threaded():
+            run_backbone(probe, reader.load(ids[0]))
+    kinds = {}
+    for path in matched.values():
+        kinds[path.suffix.lower()] = kinds.get(path.suffix.lower(), 0) + 1
+    listed = ", ".join(f"{n} {suffix}" for suffix, n in sorted(kinds.items()))
+    return (f"; backbone files: {len(matched)} disparity files matched in {probe.directory} "
+            f"({listed or 'none'})")
 
 
 def _jsonable_path(value):
@@ -314,8 +354,6 @@ def _split_buffer_in_memory():
     TFDS spills a split to temporary files through TensorFlow, which drjax does not install;
     without TensorFlow the limit is raised, and a split that outgrows even that is an error that
     names the scalable path (`--runner beam`). With TensorFlow installed nothing changes."""
-    import importlib.util
-
     from tensorflow_datasets.core import shuffle
 
     default = shuffle.MAX_MEM_BUFFER_SIZE
@@ -340,8 +378,9 @@ def _split_buffer_in_memory():
 
 
 def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.Path:
+    # tensorflow_datasets takes seconds to import; train imports this module for auto-prepare
+    # and most runs never build, so TFDS (and the builder on it) load only here.
     import tensorflow_datasets as tfds
-    from tqdm import tqdm
 
     from drjax.data.tfds_builder import DrjaxStereo
 
@@ -352,11 +391,12 @@ def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.
     if workers > 1:
         method = "forkserver" if _jax_backend_running() else "fork"
         context = multiprocessing.get_context(method)
-        pool = context.Pool(workers, initializer=_init_worker, initargs=(reader, backbone_spec))
-        map_fn = lambda tasks: pool.imap(_make_record, tasks, chunksize=1)  # noqa: E731
+        pool = context.Pool(workers, initializer=records.init_worker,
+                            initargs=(reader, backbone_spec))
+        map_fn = lambda tasks: pool.imap(records.make_record, tasks, chunksize=1)  # noqa: E731
     else:
-        _init_worker(reader, backbone_spec)
-        map_fn = lambda tasks: map(_make_record, tasks)  # noqa: E731
+        records.init_worker(reader, backbone_spec)
+        map_fn = lambda tasks: map(records.make_record, tasks)  # noqa: E731
 
     def split_factory(tasks):
         def generate():
@@ -389,9 +429,6 @@ def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.
 def _finish(built: pathlib.Path, metadata: dict) -> None:
     """Writes the id/fold index and the final metadata (TFDS saved it before the examples were
     made, so the image shape is only known now)."""
-    from drjax.data import pipeline
-    from drjax.data.formats import atomic_write_bytes
-
     if not (built / COMPLETE_MARKER).is_file():  # pragma: no cover - TFDS contract
         raise RuntimeError(f"TFDS did not write {built / COMPLETE_MARKER}")
     shapes = pipeline.write_index(built)

@@ -10,10 +10,12 @@ import dataclasses
 import glob
 import pathlib
 
+import cv2
 import numpy as np
 
 from drjax.data import formats
 from drjax.data.example import StereoExample
+from drjax.data.synthetic import SyntheticConfig, synthetic_example
 from drjax.errors import ConfigError, InputError
 from drjax.geometry import Calibration
 
@@ -71,18 +73,22 @@ class SyntheticReader:
     def __post_init__(self):
         if self.num_examples < 1:
             raise ConfigError(f"num_examples must be >= 1, got {self.num_examples}")
+        try:
+            config = self.config()
+        except ValueError as err:
+            raise ConfigError(f"synthetic world: {err}") from None
+        if config.texture_dir is not None and config.world != "classic":
+            from drjax.data.textures import photographs
+
+            photographs(config.texture_dir)  # a folder without a readable image fails here
 
     def config(self):
-        from drjax.data.synthetic import SyntheticConfig
-
         return SyntheticConfig(height=self.height, width=self.width, **dict(self.scene_options))
 
     def ids(self) -> list[str]:
         return [f"synthetic-{i:06d}" for i in range(self.num_examples)]
 
     def load(self, example_id: str) -> StereoExample:
-        from drjax.data.synthetic import synthetic_example
-
         index = int(example_id.rsplit("-", 1)[1])
         return synthetic_example((self.seed, index), config=self.config(), id=example_id)
 
@@ -93,12 +99,20 @@ class MiddleburyV2Reader:
 
     groundtruth.png holds disparity * scale (scale = first number of info.txt; 0 = unknown); the
     second number is the maximum disparity. mask="nonocc" keeps only non-occluded pixels valid.
+    upsample=k (an integer >= 1) enlarges the scenes k times: images bicubic, ground truth
+    nearest and multiplied by k, focal k times longer (depths unchanged), so that real scenes
+    test disparities k times larger.
     """
 
     root: str
     focal: float = MIDDLEBURY_V2_FOCAL
     baseline: float = MIDDLEBURY_V2_BASELINE
     mask: str = "all"
+    upsample: int = 1
+
+    def __post_init__(self):
+        if int(self.upsample) != self.upsample or int(self.upsample) < 1:
+            raise ConfigError(f"upsample must be an integer >= 1, got {self.upsample!r}")
 
     def ids(self) -> list[str]:
         root = _require_dir(self.root, "middlebury-v2")
@@ -130,18 +144,35 @@ class MiddleburyV2Reader:
             valid &= formats.read_gray8(_require_file(scene / "nonocc.png", "nonocc.png")) > 127
         elif self.mask != "all":
             raise ConfigError(f"mask must be 'all' or 'nonocc', got {self.mask!r}")
+        left = formats.read_rgb(_require_file(scene / "imL.png", "left image"))
+        right = formats.read_rgb(_require_file(scene / "imR.png", "right image"))
+        disparity = np.where(valid, raw.astype(np.float32) / scale, 0).astype(np.float32)
+        k = int(self.upsample)
+        if k > 1:
+            left, right = (_enlarge_image(image, k) for image in (left, right))
+            disparity = np.repeat(np.repeat(disparity, k, 0), k, 1) * np.float32(k)
+            valid = np.repeat(np.repeat(valid, k, 0), k, 1)
         return _complete(
             StereoExample(
                 id=example_id,
-                left=formats.read_rgb(_require_file(scene / "imL.png", "left image")),
-                right=formats.read_rgb(_require_file(scene / "imR.png", "right image")),
-                calibration=_calibration(self.focal, self.baseline, 0.0, scene),
-                disparity_gt=np.where(valid, raw.astype(np.float32) / scale, 0).astype(np.float32),
+                left=left,
+                right=right,
+                calibration=_calibration(self.focal * k, self.baseline, 0.0, scene),
+                disparity_gt=disparity,
                 valid=valid.astype(np.uint8),
-                max_disparity=max_disparity,
+                max_disparity=max_disparity * k,
                 source=str(scene),
             )
         )
+
+
+def _enlarge_image(image: np.ndarray, factor: int) -> np.ndarray:
+    """(H, W, 3) uint8 -> (k H, k W, 3) uint8, bicubic (pixel centres kept: cv2's convention,
+    so a disparity d becomes exactly k d)."""
+    height, width = image.shape[:2]
+    big = cv2.resize(image.astype(np.float32), (width * factor, height * factor),
+                     interpolation=cv2.INTER_CUBIC)
+    return np.clip(np.rint(big), 0, 255).astype(np.uint8)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -448,6 +479,11 @@ _SCENE_OPTIONS = {
     "photometric",
     "sky",
     "background_tilt_deg",
+    "world",
+    "mix_fraction",
+    "texture_dir",
+    "rich_max_disparity",
+    "camera_mismatch",
 }
 
 

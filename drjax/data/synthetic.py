@@ -17,6 +17,12 @@ periodic images (multi-scale 1/f noise, stripes, checkers, blobs and flat low-te
 sampled bilinearly with a texel of 1.5-4 px at the object's distance, so they do not alias.
 Lighting is Lambertian (view-independent, hence identical in both views); sensor noise and a
 small gain/bias difference of the right camera are added last, and both are configurable.
+
+Worlds. The above is `world="classic"` (the default; every earlier config renders the same
+bytes). `world="rich"` renders drjax.data.world_surfaces instead: floors and roads to the
+horizon, walls, tables, stairs and objects standing on them, photographed and weak textures,
+a highlight, and two unequal cameras; `world="mixed"` draws each scene from one or the other
+(`mix_fraction` rich), a mixed scene being byte for byte the classic or rich scene of its seed.
 """
 
 from __future__ import annotations
@@ -28,11 +34,21 @@ import cv2
 import numpy as np
 
 from drjax.data.example import StereoExample
+from drjax.data.primitives import (  # noqa: F401 - public here since before primitives.py
+    _TEXTURE_KINDS,
+    TEXTURE_SIZE,
+    _box_faces,
+    _intersect_rectangle,
+    _intersect_sphere,
+    _Rectangle,
+    _rotation,
+    make_texture,
+)
 from drjax.geometry import Calibration
 
-TEXTURE_SIZE = 128
-_TEXTURE_KINDS = ("noise", "blobs", "stripes", "checker", "flat")
 _TEXTURE_WEIGHTS = (0.35, 0.2, 0.15, 0.1, 0.2)
+WORLDS = ("classic", "rich", "mixed")
+_MIX_SALT = 0x5EED  # the mixed world's per-scene choice uses its own stream, not the scene's
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,6 +71,14 @@ class SyntheticConfig:
       sky: cut the background plane at a random horizon (15-40 % of the height from the top);
         above it rays hit nothing: a smooth sky at infinity, with ground truth undefined there
         (valid 0, depth and disparity 0).
+      world: "classic" (the scene above), "rich" (drjax.data.world_surfaces) or "mixed".
+      mix_fraction: world "mixed": the share of rich scenes.
+      texture_dir: rich world: photographs to texture with (default: scikit-image's).
+      rich_max_disparity: rich world: the nearest surface's disparity is drawn between 20 % and
+        100 % of this, px.
+      camera_mismatch: rich world: scale of the two cameras' differences (exposure +-12 %,
+        colour balance +-6 %, blur up to 1 px, noise -50 % to +100 % of noise_std); 0 gives
+        equal cameras.
     """
 
     height: int = 256
@@ -70,6 +94,11 @@ class SyntheticConfig:
     noise_std: float = 1.5
     photometric: float = 0.03
     sky: bool = False
+    world: str = "classic"
+    mix_fraction: float = 0.5
+    texture_dir: str | None = None
+    rich_max_disparity: float = 184.0
+    camera_mismatch: float = 1.0
 
     def __post_init__(self):
         if self.height < 8 or self.width < 8:
@@ -82,6 +111,12 @@ class SyntheticConfig:
             raise ValueError(f"background_depth must be positive, got {self.background_depth}")
         if self.noise_std < 0 or self.photometric < 0:
             raise ValueError("noise_std and photometric must be >= 0")
+        if self.world not in WORLDS:
+            raise ValueError(f"world must be one of {', '.join(WORLDS)}, got {self.world!r}")
+        if not 0.0 <= self.mix_fraction <= 1.0:
+            raise ValueError(f"mix_fraction must be in [0, 1], got {self.mix_fraction}")
+        if not self.rich_max_disparity > 0 or self.camera_mismatch < 0:
+            raise ValueError("rich_max_disparity must be > 0 and camera_mismatch >= 0")
 
     @property
     def calibration(self) -> Calibration:
@@ -90,8 +125,12 @@ class SyntheticConfig:
     @property
     def max_disparity(self) -> float:
         """An upper bound of the scene's disparity, px (object surfaces can come closer than
-        the nearest centre depth, hence the 0.6 factor)."""
-        return self.focal * self.baseline / (0.6 * self.object_depth[0]) - self.doffs
+        the nearest centre depth, hence the 0.6 factor); the rich world's is its own bound."""
+        classic = self.focal * self.baseline / (0.6 * self.object_depth[0]) - self.doffs
+        if self.world == "classic":
+            return classic
+        rich = float(self.rich_max_disparity)
+        return rich if self.world == "rich" else max(classic, rich)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,56 +145,6 @@ class SyntheticScene:
 
 
 # --- textures ---------------------------------------------------------------------------------
-
-
-def _periodic_noise(rng: np.random.Generator, count: int, beta: float) -> np.ndarray:
-    """`count` periodic 1/f^beta noise fields (count, S, S), each scaled to [0, 1]."""
-    size = TEXTURE_SIZE
-    spectrum = np.fft.rfft2(rng.standard_normal((count, size, size)))
-    fy = np.fft.fftfreq(size)[:, None]
-    fx = np.fft.rfftfreq(size)[None, :]
-    radius = np.hypot(fx, fy)
-    radius[0, 0] = 1.0
-    gain = radius**-beta
-    gain[0, 0] = 0.0
-    fields = np.fft.irfft2(spectrum * gain, s=(size, size))
-    lo = fields.min(axis=(1, 2), keepdims=True)
-    hi = fields.max(axis=(1, 2), keepdims=True)
-    return (fields - lo) / np.maximum(hi - lo, 1e-9)
-
-
-def _random_colour(rng: np.random.Generator) -> np.ndarray:
-    return rng.uniform(0.05, 1.0, 3) * rng.uniform(0.4, 1.0)
-
-
-def make_texture(rng: np.random.Generator, kind: str) -> np.ndarray:
-    """A periodic albedo texture (S, S, 3) float32 in [0, 1] of the given kind."""
-    size = TEXTURE_SIZE
-    c0, c1 = _random_colour(rng), _random_colour(rng)
-    noise, detail = _periodic_noise(rng, 2, rng.uniform(0.6, 1.6))
-    y, x = np.ogrid[0:size, 0:size]
-    if kind == "noise":
-        mix = noise
-    elif kind == "blobs":
-        mix = (noise > rng.uniform(0.35, 0.65)).astype(np.float64)
-    elif kind == "stripes":
-        kx, ky = rng.integers(-12, 13, 2)
-        kx = kx if (kx, ky) != (0, 0) else 4
-        wave = np.sin(2 * np.pi * (kx * x + ky * y) / size)
-        mix = 0.5 + 0.5 * np.tanh(rng.uniform(1.0, 6.0) * wave)
-    elif kind == "checker":
-        period = int(rng.choice([4, 8, 16, 32]))
-        mix = ((x // period + y // period) % 2).astype(np.float64)
-    elif kind == "flat":
-        # Low texture on purpose: +-1-3 % variation, where matching is hard.
-        mix = 0.5 + rng.uniform(0.01, 0.03) * (noise - 0.5)
-        c1 = c0
-    else:
-        raise ValueError(f"unknown texture kind {kind!r}; known: {_TEXTURE_KINDS}")
-    albedo = c0 + (c1 - c0) * mix[..., None]
-    if kind != "flat":
-        albedo = albedo * (0.8 + 0.4 * detail[..., None])
-    return np.clip(albedo, 0.0, 1.0).astype(np.float32)
 
 
 def _sample_texture(texture: np.ndarray, s: np.ndarray, t: np.ndarray, texel: float) -> np.ndarray:
@@ -174,19 +163,6 @@ def _sample_texture(texture: np.ndarray, s: np.ndarray, t: np.ndarray, texel: fl
 
 
 @dataclasses.dataclass(frozen=True)
-class _Rectangle:
-    centre: np.ndarray
-    axis1: np.ndarray
-    axis2: np.ndarray
-    half1: float
-    half2: float
-    normal: np.ndarray = dataclasses.field(init=False)
-
-    def __post_init__(self):
-        object.__setattr__(self, "normal", np.cross(self.axis1, self.axis2))
-
-
-@dataclasses.dataclass(frozen=True)
 class _Object:
     kind: str  # "rectangle", "box" or "sphere"
     centre: np.ndarray
@@ -195,42 +171,6 @@ class _Object:
     texel: float  # metres per texel
     faces: tuple[_Rectangle, ...] = ()  # rectangle / box faces
     rotation: np.ndarray | None = None  # sphere texture frame
-
-
-def _rotation(rng: np.random.Generator, max_tilt: float) -> np.ndarray:
-    """A random rotation: yaw in [-pi, pi], pitch and roll within +-max_tilt radians."""
-    yaw = rng.uniform(-np.pi, np.pi)
-    pitch, roll = rng.uniform(-max_tilt, max_tilt, 2)
-    cy, sy, cp, sp, cr, sr = (
-        np.cos(yaw),
-        np.sin(yaw),
-        np.cos(pitch),
-        np.sin(pitch),
-        np.cos(roll),
-        np.sin(roll),
-    )
-    rot_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    rot_x = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
-    rot_z = np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]])
-    return rot_y @ rot_x @ rot_z
-
-
-def _box_faces(centre, rotation, halves) -> tuple[_Rectangle, ...]:
-    """The six faces of a box, each with axis1 x axis2 = its outward normal."""
-    faces = []
-    for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # e_i x e_j = e_k
-        for sign in (1.0, -1.0):
-            first, second = (i, j) if sign > 0 else (j, i)
-            faces.append(
-                _Rectangle(
-                    centre + sign * halves[k] * rotation[:, k],
-                    rotation[:, first],
-                    rotation[:, second],
-                    halves[first],
-                    halves[second],
-                )
-            )
-    return tuple(faces)
 
 
 def _random_object(rng, config: SyntheticConfig, kind_texture: str) -> _Object:
@@ -280,43 +220,6 @@ def _pixel_box(obj: _Object, origin_x: float, cx: float, cy: float, config) -> t
     if u0 >= u1 or v0 >= v1:
         return None
     return v0, v1, u0, u1
-
-
-def _intersect_rectangle(face: _Rectangle, origin, dx, dy):
-    """Depth (inf on a miss) and surface coordinates of rays (dx, dy, 1) from `origin`.
-
-    Scalars are Python floats so that float32 ray arrays stay float32 (NumPy 2 promotion)."""
-    nx, ny, nz = face.normal.tolist()
-    ox, oy, oz = (face.centre - origin).tolist()
-    a1x, a1y, a1z = face.axis1.tolist()
-    a2x, a2y, a2z = face.axis2.tolist()
-    denom = nx * dx + ny * dy + nz
-    # Rays parallel to the face give t = inf and inf - inf = NaN below; `hit` is False there.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (nx * ox + ny * oy + nz * oz) / denom
-        rel_x, rel_y, rel_z = t * dx - ox, t * dy - oy, t - oz
-        s1 = rel_x * a1x + rel_y * a1y + rel_z * a1z
-        s2 = rel_x * a2x + rel_y * a2y + rel_z * a2z
-    hit = (t > 0) & (np.abs(s1) <= face.half1) & (np.abs(s2) <= face.half2)
-    return np.where(hit, t, np.float32(np.inf)), s1, s2
-
-
-def _intersect_sphere(obj: _Object, origin, dx, dy):
-    ocx, ocy, ocz = (origin - obj.centre).tolist()
-    radius = float(obj.radius)
-    a = dx * dx + dy * dy + 1.0
-    b = 2.0 * (dx * ocx + dy * ocy + ocz)
-    c = ocx * ocx + ocy * ocy + ocz * ocz - radius**2
-    disc = b * b - 4.0 * a * c
-    t = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
-    hit = (disc >= 0) & (t > 0)
-    depth = np.where(hit, t, np.float32(np.inf))
-    # Unit normal = (hit point - centre) / radius.
-    normal = np.stack([(t * dx + ocx), (t * dy + ocy), (t + ocz)], -1) / radius
-    local = normal @ obj.rotation.astype(np.float32)  # the texture frame
-    lon = np.arctan2(local[..., 0], -local[..., 2])
-    lat = np.arcsin(np.clip(local[..., 1], -1.0, 1.0))
-    return depth, lon * radius, lat * radius, normal
 
 
 def _shade(albedo, normal, light, ambient):
@@ -431,9 +334,12 @@ def render_scene(
 
     Returns:
       A SyntheticScene: left/right uint8 (H, W, 3); depth_left/depth_right float32 (H, W) in
-      metres (every pixel hits the background plane, so depth is finite everywhere).
+      metres (classic world: every pixel hits the background plane, so depth is finite
+      everywhere; the sky, when there is one, has depth inf).
     """
     rng = np.random.default_rng(seed)
+    if config.world != "classic" and is_rich(seed, config):
+        return _render_rich(rng, config)
     background, objects, light, ambient, exposure = _build_scene(rng, config)
     cx, cy = (config.width - 1) / 2.0, (config.height - 1) / 2.0
     left, depth_left = _render_view(
@@ -459,6 +365,24 @@ def render_scene(
         depth_right=depth_right,
         calibration=config.calibration,
     )
+
+
+def is_rich(seed: int | Sequence[int], config: SyntheticConfig) -> bool:
+    """Whether scene `seed` of `config`'s world is a rich one (always for "rich", never for
+    "classic", a seeded draw of probability mix_fraction for "mixed")."""
+    if config.world != "mixed":
+        return config.world == "rich"
+    salted = [*np.atleast_1d(seed).tolist(), _MIX_SALT]
+    return bool(np.random.default_rng(salted).random() < config.mix_fraction)
+
+
+def _render_rich(rng: np.random.Generator, config: SyntheticConfig) -> SyntheticScene:
+    from drjax.data.world_surfaces import render_world
+
+    scene = render_world(rng, config)
+    return SyntheticScene(left=_to_uint8(scene.left), right=_to_uint8(scene.right),
+                          depth_left=scene.depth_left, depth_right=scene.depth_right,
+                          calibration=config.calibration)
 
 
 def _to_uint8(image: np.ndarray) -> np.ndarray:

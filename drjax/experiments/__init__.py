@@ -4,6 +4,9 @@
 - `ablation.run_ablation`: multiplicative vs additive residual, same budget (Table 4).
 - `analysis`: quadratic error analysis (Fig. 2) and shading images (Fig. 1).
 - `crosscal.run_cross_calibration`: a model evaluated on a camera with another f*b.
-- `default`: all of them on the embedded default (synthetic world + SGBM), from nothing.
+- `embedded`: all of them on the embedded default (synthetic world + SGBM), from nothing
+  (`default` is its old name, kept as an alias).
+- `paper`: the paper's comparisons on a sealed test set, five arms (`drjax experiment paper`).
+- `seeds`: which synthetic scene seeds are for what (the sealed test set among them).
 - `results`: docs/RESULTS.md regenerated from one command.
 """

@@ -13,7 +13,7 @@ import os
 import pathlib
 import sys
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 from drjax.errors import ConfigError, InputError
@@ -46,9 +46,15 @@ def config_path(name_or_path: str | os.PathLike | None) -> pathlib.Path:
 
 
 def load_config(name_or_path=None, overrides: Sequence[str] = ()):
+    """`config_path`'s file loaded; "NAME:ARG" (or "FILE.py:ARG") calls its get_config(ARG)."""
     from drjax import configuration
 
-    return configuration.load_config(config_path(name_or_path), list(overrides))
+    text = str(name_or_path or DEFAULT_CONFIG)
+    name, arg = text, None
+    if not pathlib.Path(text).is_file() and ":" in text:
+        name, arg = text.split(":", 1)
+    path = config_path(name)
+    return configuration.load_config(path if arg is None else f"{path}:{arg}", list(overrides))
 
 
 def prepare_once(data_dir: os.PathLike | str, *, source: str = "synthetic", **options) -> str:
@@ -141,10 +147,10 @@ def evaluate_checkpoint(workdir, data_dir, *, split: str = "test", folds=None,
                         max_depth: float = 100.0, max_disparity: float | None = None,
                         on_image=None, progress: bool = True):
     """drjax.evaluate.evaluate of the latest checkpoint in `workdir` on a prepared data set."""
-    from drjax import checkpoints, evaluate
+    from drjax import evaluate, loading
     from drjax.data import pipeline
 
-    model, params, _ = checkpoints.load_for_inference(workdir)
+    model, params, _ = loading.load_for_inference(workdir)
     examples = pipeline.iterate_examples(str(data_dir), split=split, folds=folds)
     return evaluate.evaluate(model, params, examples, max_depth=max_depth,
                              max_disparity=max_disparity, on_image=on_image, progress=progress)
@@ -207,14 +213,3 @@ class Timer:
         from drjax.evaluate import write_json
 
         write_json(self.path, self.seconds)
-
-
-def nan_to_none(values) -> list:
-    """JSON has no NaN: empty bins become null."""
-    return [None if v != v else float(v) for v in values]
-
-
-def summary_rows(summaries: Mapping[str, Mapping[str, Any]]) -> str:
-    from drjax import evaluate
-
-    return evaluate.markdown_table(summaries)

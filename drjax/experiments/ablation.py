@@ -82,7 +82,8 @@ def run_ablation(
 def ablation_markdown(report: Mapping[str, Any], *, label: str) -> str:
     """Table 4 layout (improvement per mode) and the full metrics of both models."""
     lines = [f"| Residual | {label} |", "|---|---|"]
-    titles = {"multiplicative": "Multiplicative (paper)", "additive": "Additive (naive)"}
+    titles = {"multiplicative": "Multiplicative (paper)",
+              "additive": "Additive (rescaled per image)"}
     for mode, value in report["improvement"].items():
         lines.append(f"| {titles[mode]} | {100.0 * value:.1f} % |")
     table = "\n".join(lines) + "\n"

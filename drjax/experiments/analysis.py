@@ -176,3 +176,64 @@ def write_shading(rows: ShadingRows, out_dir: os.PathLike | str, *, label: str =
     """shading.png in `out_dir`."""
     return figures.shading_panel(pathlib.Path(out_dir) / "shading.png", rows.rows,
                                  column_titles=rows.titles(label))
+
+
+def _laplacian(values: np.ndarray) -> np.ndarray:
+    """(H, W) 4-neighbour Laplacian of (H, W) values; 0 on the border (no full neighbourhood)."""
+    values = np.asarray(values, np.float64)
+    out = np.zeros_like(values)
+    out[1:-1, 1:-1] = (values[:-2, 1:-1] + values[2:, 1:-1] + values[1:-1, :-2]
+                       + values[1:-1, 2:] - 4.0 * values[1:-1, 1:-1])
+    return out
+
+
+def planar_pixels(depth_gt: np.ndarray, *, tolerance: float = 1e-3) -> np.ndarray:
+    """(H, W) True where the true surface is a plane around the pixel: the pixel and its four
+    neighbours have depth, and the Laplacian of inverse depth (exactly 0 on a plane seen by a
+    pinhole camera, whose 1/Z is linear in the image) is below `tolerance` times 1/Z.
+
+    Args:
+      depth_gt: (H, W) true depth, metres; <= 0 where unknown.
+    """
+    depth_gt = np.asarray(depth_gt, np.float64)
+    known = depth_gt > 0
+    inverse = np.where(known, 1.0 / np.where(known, depth_gt, 1.0), 0.0)
+    full = np.zeros_like(known)
+    full[1:-1, 1:-1] = (known[1:-1, 1:-1] & known[:-2, 1:-1] & known[2:, 1:-1]
+                        & known[1:-1, :-2] & known[1:-1, 2:])
+    return full & (np.abs(_laplacian(inverse)) <= tolerance * inverse)
+
+
+def surface_error(depth: np.ndarray, depth_gt: np.ndarray, pixels: np.ndarray
+                  ) -> tuple[float, int]:
+    """(sum over `pixels` of |Laplacian(Z) - Laplacian(Z_gt)| / Z_gt, their count): the
+    curvature an estimate adds where the truth is planar (unitless; what the Fig. 1 shading
+    images show as texture on flat surfaces). depth, depth_gt: (H, W) metres; pixels: (H, W)."""
+    pixels = np.asarray(pixels, bool)
+    if not pixels.any():
+        return 0.0, 0
+    gt = np.asarray(depth_gt, np.float64)
+    excess = np.abs(_laplacian(depth) - _laplacian(gt))[pixels] / gt[pixels]
+    return float(excess.sum()), int(pixels.sum())
+
+
+class SurfacePool:
+    """Mean surface error (`surface_error`) of backbone and refined depth over the planar
+    evaluated pixels of every image (an on_image hook)."""
+
+    def __init__(self, *, tolerance: float = 1e-3):
+        self.tolerance = tolerance
+        self.sums = {"backbone": 0.0, "refined": 0.0}
+        self.count = 0
+
+    def __call__(self, example, prediction, mask) -> None:
+        gt = np.asarray(example["depth_gt"], np.float32)
+        pixels = planar_pixels(gt, tolerance=self.tolerance) & np.asarray(mask, bool)
+        for name, key in (("backbone", "depth_backbone"), ("refined", "depth")):
+            total, count = surface_error(np.asarray(prediction[key]), gt, pixels)
+            self.sums[name] += total
+        self.count += count
+
+    def summary(self) -> dict[str, Any]:
+        means = {k: (v / self.count if self.count else None) for k, v in self.sums.items()}
+        return {**means, "planar_pixels": self.count, "tolerance": self.tolerance}

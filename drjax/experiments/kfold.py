@@ -7,6 +7,7 @@ held-out fold at full size. Reports per-fold metrics and their mean ± sample st
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 from collections.abc import Mapping, Sequence
@@ -73,11 +74,13 @@ def run_kfold(
     max_disparity: float | None = None,
     label: str | None = None,
     progress: bool = True,
+    num_folds: int | None = None,
 ) -> dict[str, Any]:
     """Runs every fold and writes kfold.json, kfold.md and per_image.csv into `out_dir`.
 
     Args:
-      pretrained: workdir of the model to fine-tune from.
+      pretrained: workdir of the model to fine-tune from, or refiner weights: "shipped"
+        (the refiner drjax ships, pretrained on synthetic scenes) or a weights folder.
       data_dir: a prepared data set whose examples carry a `fold`.
       out_dir: results; fold k trains in out_dir/fold_k (a finished fold is not retrained).
       config: a config file (path or configs/ name) for the fine-tuning hyperparameters; None
@@ -85,14 +88,15 @@ def run_kfold(
       overrides: "a.b=value" config overrides (e.g. "train.learning_rate=1e-4").
       split: the split the folds are drawn from ("all" for a data set with no test split).
       steps: fine-tuning steps per fold (None: the config's train.steps).
+      num_folds: when given, the number of folds the data set must have (InputError if not).
 
     Returns:
       The kfold.json content.
     """
-    from drjax import checkpoints, configuration
+    from drjax import configuration
 
     out_dir = pathlib.Path(out_dir)
-    saved = checkpoints.read_config(pretrained)
+    saved = _pretrained_config(pretrained)
     base = saved if config is None else _common.load_config(config)
     base.model = saved.model
     configuration.apply_overrides(base, list(overrides))
@@ -102,6 +106,10 @@ def run_kfold(
     if len(folds) < 2:
         raise InputError(f"k-fold needs examples in at least 2 folds of split {split!r}, found "
                          f"{sorted(folds)}", data_dir)
+    if num_folds is not None and len(folds) != int(num_folds):
+        raise InputError(f"--folds {num_folds}: split {split!r} has examples in {len(folds)} "
+                         f"folds; prepare the data set with --num-folds {num_folds} (the folds "
+                         "are fixed when it is prepared)", data_dir)
     label = label or _common.backbone_label(data_dir)
     summaries, rows = {}, []
     for fold in folds:
@@ -130,6 +138,20 @@ def run_kfold(
     evaluate.write_text_atomic(out_dir / "per_image.csv", evaluate.rows_to_csv(rows))
     evaluate.write_text_atomic(out_dir / "kfold.md", kfold_markdown(report, label=label))
     return report
+
+
+def _pretrained_config(pretrained):
+    """The config of a training workdir, or the one a refiner weights folder was trained with
+    ("shipped" included)."""
+    from drjax import checkpoints, configuration
+    from drjax.models import pretrained as weights
+
+    folder = weights.resolve(pretrained)
+    if folder is None:
+        return checkpoints.read_config(pretrained)
+    manifest = weights.read_manifest(folder)
+    saved = manifest.get("config") or {"task": "refiner", "model": manifest["model"]}
+    return configuration.from_json(json.dumps(saved))
 
 
 def kfold_markdown(report: Mapping[str, Any], *, label: str) -> str:

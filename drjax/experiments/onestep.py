@@ -27,7 +27,9 @@ from drjax.errors import ConfigError, InputError
 from drjax.experiments import _common
 from drjax.tasks.backbone import SHIPPED
 
-BACKBONE_CONFIG = "backbone_synthetic"
+# The one-step fine-tune keeps stage 1's schedule keys (batch 4, 200 warm-up steps, ...): the
+# model and loss weights come from the weights' manifest.
+BACKBONE_CONFIG = "backbone_synthetic:stage=1"
 REFINER_CONFIG = "synthetic_paper"  # the paper's refiner, as `drjax demo` trains on this backbone
 ROWS = ("learned (disparity loss)", "+ DR (two-step)", "learned fine-tuned on depth (one-step)",
         "one-step + DR")

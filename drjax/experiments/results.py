@@ -18,9 +18,10 @@ from collections.abc import Mapping
 from typing import Any
 
 from drjax import evaluate
-from drjax.experiments import _common, default, kfold
+from drjax.experiments import _common, embedded, kfold
 from drjax.models import pretrained as pretrained_weights
 
+SMOKE_LABEL = "a quick smoke run of the pipeline, not results"
 FIGURES = {"quadratic": "quadratic/quadratic.png", "shading": "shading/shading.png",
            "ablation": "ablation/ablation.png"}
 
@@ -64,7 +65,7 @@ def source_revision() -> str:
     return out.stdout.strip() or "unknown"
 
 
-def run_middlebury(setup: default.Setup, root: str, *, kfold_steps: int) -> dict[str, Any]:
+def run_middlebury(setup: embedded.Setup, root: str, *, kfold_steps: int) -> dict[str, Any]:
     """Zero-shot evaluation of the synthetic model on the Middlebury v2 scenes, then 4-fold
     cross-validation over scenes, each fold fine-tuned from the synthetic model."""
     workdir = setup.model()
@@ -93,31 +94,31 @@ def run_middlebury(setup: default.Setup, root: str, *, kfold_steps: int) -> dict
             "data_dir": data_dir}
 
 
-def runs_one_step(setup: default.Setup) -> bool:
+def runs_one_step(setup: embedded.Setup) -> bool:
     """Whether the results include Table 3 (two-step vs one-step): it fine-tunes the learned
     backbone itself, so only on the synthetic world it prepares with that backbone."""
     return setup.backbone_name() == "learned" and not setup.data_dir and not setup.checkpoint
 
 
-def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_steps: int = 100,
+def run_results(setup: embedded.Setup, *, middlebury: str | None = None, kfold_steps: int = 100,
                 other_focal: float = 1000.0, other_baseline: float = 0.25,
                 publish: str | None = None, command: str = "drjax experiment results",
                 paper_faithful: bool = True, one_step: bool = True) -> pathlib.Path:
     """Runs everything and writes OUT/RESULTS.md (+ OUT/results/*.png); returns its path.
     `one_step`: also Table 3 (drjax.experiments.onestep) where `runs_one_step` allows it."""
     started = _first_start(setup.out)
-    ablation = default.run_ablation(setup)
-    table1 = default.run_eval(setup)
-    paper = default.run_paper_faithful(setup) if paper_faithful else None
-    pretrained = default.run_pretrained(setup)
+    ablation = embedded.run_ablation(setup)
+    table1 = embedded.run_eval(setup)
+    paper = embedded.run_paper_faithful(setup) if paper_faithful else None
+    pretrained = embedded.run_pretrained(setup)
     if one_step and runs_one_step(setup):
         from drjax.experiments import onestep
 
         onestep.run_one_step(setup)
-    quadratic = default.run_quadratic(setup)
-    default.run_shading(setup)
-    cross = default.run_cross_calibration(setup, focal=other_focal, baseline=other_baseline)
-    cross_paper = None if paper is None else default.run_cross_calibration(
+    quadratic = embedded.run_quadratic(setup)
+    embedded.run_shading(setup)
+    cross = embedded.run_cross_calibration(setup, focal=other_focal, baseline=other_baseline)
+    cross_paper = None if paper is None else embedded.run_cross_calibration(
         setup, focal=other_focal, baseline=other_baseline,
         workdir=str(setup.out / "runs" / "paper_faithful"), name="crosscal_paper_faithful")
     real = run_middlebury(setup, middlebury, kfold_steps=kfold_steps) if middlebury else None
@@ -172,11 +173,15 @@ def run_results(setup: default.Setup, *, middlebury: str | None = None, kfold_st
 
 def _keep_targets(old_path: pathlib.Path, text: str) -> str:
     """`text` carrying over the backbone-targets table that `drjax backbone evaluate
-    --publish` wrote into the page it replaces (that table is not this command's to remake)."""
+    --publish` wrote into the page it replaces (that table is not this command's to remake),
+    and the paper section and the Seeds section (`paper_report.carry_over`)."""
     from drjax.backbones import report
+    from drjax.experiments import paper_report
 
-    section = report.published_section(old_path.read_text()) if old_path.is_file() else None
-    return text if section is None else report.replace_section(text, section)
+    old = old_path.read_text() if old_path.is_file() else ""
+    section = report.published_section(old)
+    text = text if section is None else report.replace_section(text, section)
+    return paper_report.carry_over(old, text)
 
 
 def shown_command(argv, root: pathlib.Path | None = None) -> str:
@@ -318,6 +323,10 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
          if label == "SGBM" else
          "The same experiments on OpenCV's SGBM: [../RESULTS.md](../RESULTS.md); the backbone "
          "itself: [../BACKBONE.md](../BACKBONE.md)."), "",
+        f"**This page is {SMOKE_LABEL}**: every model here trains for a budget of minutes "
+        "from random weights, on one training seed, on held-out scenes that earlier choices "
+        "looked at. The paper's comparisons at a budget that can decide them, on a sealed test "
+        "set, are `drjax experiment paper` (docs/learned/paper_comparisons.json).", "",
         "Measured by drjax itself; regenerate everything (reusing finished runs in the output "
         "folder) with:", "", "```", ctx["command"], "```", "",
         f"Hardware: {ctx['hardware']}. First run into this folder started "
@@ -354,7 +363,7 @@ def render(ctx: Mapping[str, Any], *, table1, ablation, quadratic, cross, real,
         lines += [
             "Extensions against the paper-faithful network: the same config and budget with "
             "extra inputs, input clamp and gate switched off (`" + "`, `".join(
-                default.PAPER_FAITHFUL) + "`):", "",
+                embedded.PAPER_FAITHFUL) + "`):", "",
             evaluate.markdown_table({f"{label}, config as above": table1,
                                      f"{label}, paper-faithful": paper}),
             "Paper-faithful: " + _verdict(paper), "",
@@ -445,9 +454,11 @@ def _ablation_section(ablation, label) -> list[str]:
         f"{budget['learning_rate']:g}) and same seed:", "",
         "| Residual | improvement |", "|---|---|",
         f"| Multiplicative (paper) | {100 * improvement['multiplicative']:.1f} % |",
-        f"| Additive (naive) | {100 * improvement['additive']:.1f} % |", "",
+        f"| Additive (rescaled per image) | {100 * improvement['additive']:.1f} % |", "",
         evaluate.markdown_table({f"{label}, {m}": s for m, s in ablation["summaries"].items()}),
-        _ablation_verdict(improvement), "", "![ablation](results/ablation.png)", "",
+        _ablation_verdict(improvement) + " One training seed at this budget: a difference, "
+        "not a verdict (`drjax experiment paper` decides it).", "",
+        "![ablation](results/ablation.png)", "",
     ]
 
 

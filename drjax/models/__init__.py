@@ -15,6 +15,11 @@ MODEL_KEYS = (
 )
 
 
+def model_defaults() -> dict:
+    """The value DepthRefiner takes for each MODEL_KEYS key that a config leaves out."""
+    return {k: getattr(DepthRefiner, k) for k in MODEL_KEYS}
+
+
 def build_model(model_config: Mapping) -> DepthRefiner:
     """The DepthRefiner that `config.model` describes (a ConfigDict or a plain dict).
 

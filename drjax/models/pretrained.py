@@ -13,11 +13,12 @@ from __future__ import annotations
 import json
 import pathlib
 
-import ml_collections
+import jax
 import numpy as np
 
-from drjax import weights_folder
+from drjax import checkpoints, configuration, train_metrics, weights_folder
 from drjax.errors import CheckpointError
+from drjax.models import build_model, model_defaults
 
 WEIGHTS_DIR = pathlib.Path(__file__).parent / "weights"
 SHIPPED = "shipped"  # config.train.init_from naming the refiner weights shipped with drjax
@@ -43,12 +44,7 @@ def read_manifest(folder) -> dict:
 
 
 def _template(model) -> dict:
-    import jax
-
-    from drjax import train_metrics
-    from drjax.tasks.refiner import example_batch
-
-    batch = example_batch((64, 64))
+    batch = train_metrics.example_batch((64, 64))
     shapes = jax.eval_shape(
         lambda: model.init(jax.random.key(0), **train_metrics.model_inputs(batch))["params"])
     return jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes)
@@ -57,14 +53,9 @@ def _template(model) -> dict:
 def load_params(folder, model_config):
     """The refiner params in weights `folder`, checked against `model_config` (the config
     that fine-tunes them): CheckpointError naming the differing model keys."""
-    from drjax import checkpoints
-    from drjax.models import build_model
-
     manifest = read_manifest(folder)
-    checkpoints.require_same_model(
-        ml_collections.ConfigDict({"task": "refiner", "model": manifest["model"]}),
-        ml_collections.ConfigDict({"task": "refiner", "model": model_config}),
-        where=str(folder))
+    checkpoints.require_same_model_section(manifest["model"], model_config,
+                                           defaults=model_defaults(), where=str(folder))
     model = build_model(manifest["model"])
     return weights_folder.read_params(folder, _template(model), architecture=ARCHITECTURE,
                                       what="refiner")
@@ -73,11 +64,6 @@ def load_params(folder, model_config):
 def load_for_inference(folder):
     """(DepthRefiner, params on the first local device, config) from weights `folder`; the
     config is the one the weights were trained with (its model only, for older manifests)."""
-    import jax
-
-    from drjax import configuration
-    from drjax.models import build_model
-
     manifest = read_manifest(folder)
     saved = manifest.get("config") or {"task": "refiner", "model": manifest["model"]}
     config = configuration.from_json(json.dumps(saved))
@@ -92,12 +78,10 @@ def package(workdir, out_dir, *, extra: dict | None = None, step: int | None = N
     as a weights folder, with
     its config, the backbone it was trained on (backbone.json) and `extra` in the manifest
     (with extra["init_from"], the stage it was fine-tuned from, also total_steps)."""
-    from drjax import checkpoints, tasks
-
     saved = checkpoints.read_config(workdir)
-    if tasks.task_name(saved) != "refiner":
+    if configuration.task_name(saved) != "refiner":
         raise CheckpointError(f"{workdir}: holds a checkpoint of task "
-                              f"{tasks.task_name(saved)!r}, not a refiner")
+                              f"{configuration.task_name(saved)!r}, not a refiner")
     params, _ = checkpoints.restore_params(workdir, step=step)
     step = checkpoints.latest_step(workdir) if step is None else int(step)
     manifest = {

@@ -8,8 +8,9 @@ images while every depth scales by k. So the network never sees metres: it sees
   relative depth error eps_d / d depends on disparity alone),
 - the left image and the right image warped by the backbone disparity, centred at 0,
 and predicts a unitless multiplicative residual, so refined depth = Z_a (1 + f) scales by k
-exactly. The additive ablation predicts metres, rescaled by the per-image depth scale so that it
-too is calibration-equivariant.
+exactly. The additive ablation ("additive") predicts metres, rescaled by the per-image depth
+scale so that it too is calibration-equivariant; "additive_naive" is the paper's additive
+ablation as written, Z = Z_a + f with f in metres straight from the U-Net.
 
 Extensions beyond the paper (all off by default, so the defaults are the paper's network):
 - `extra_inputs`: e.g. "backbone_valid" tells the network which pixels the backbone matched;
@@ -57,7 +58,8 @@ class DepthRefiner(nn.Module):
 
     Attributes:
       features: channel widths of the U-Net levels.
-      mode: "multiplicative" (paper) or "additive" (ablation).
+      mode: "multiplicative" (paper), "additive" (ablation, f rescaled per image) or
+        "additive_naive" (the paper's ablation: f in metres, no rescaling).
       extra_inputs: inputs beyond the paper's (Z_a, I_l, I_r^l), any of EXTRA_INPUTS.
       disparity_scale: pixels that map the disparity input to about 1.
       normalization: U-Net normalisation ("none", "group", "layer").

@@ -13,79 +13,25 @@ import functools
 import json
 import pathlib
 
+import flax
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from drjax import geometry, losses, metrics
+from drjax import checkpoints, configuration, geometry, losses, metrics
+from drjax.backbones import learned, objectives
+from drjax.backbones.objectives import LOSS_REDUCTIONS, LOSS_TYPES
 from drjax.errors import CheckpointError, ConfigError
 
 NAME = "backbone"
-MODEL_KEYS = ("max_disparity", "feature_widths", "hourglass_widths", "refine", "refine_width",
-              "in_view_channels", "context_refine", "context_widths", "stacked_aggregation",
-              "edge_refine", "edge_refine_width", "mode_window", "mode_threshold")
+MODEL_KEYS = learned.MODEL_KEYS
 BATCH_KEYS = ("left", "right", "disparity_gt", "depth_gt", "valid", "focal", "baseline", "doffs")
 # A shard's own backbone disparity, scored beside the network when present.
 REFERENCE_KEY = "disparity_backbone"
 
 
-def _values(model_config) -> dict:
-    return dict(model_config.to_dict() if hasattr(model_config, "to_dict") else model_config)
-
-
-def build_model(model_config):
-    """The DrStereo that `config.model` describes; ConfigError on unknown keys or bad values."""
-    from drjax.backbones.stereo_net import DOWNSAMPLE, DrStereo
-
-    values = _values(model_config)
-    unknown = sorted(set(values) - set(MODEL_KEYS))
-    if unknown:
-        raise ConfigError(f"config.model has unknown keys {unknown} for task 'backbone'; known "
-                          f"keys: {MODEL_KEYS}")
-    max_disparity = values.get("max_disparity", DrStereo.max_disparity)
-    if (not isinstance(max_disparity, int | float) or max_disparity <= 0
-            or int(max_disparity) != max_disparity or int(max_disparity) % DOWNSAMPLE):
-        raise ConfigError(f"config.model.max_disparity must be a positive multiple of "
-                          f"{DOWNSAMPLE} pixels, got {max_disparity!r}")
-    features = tuple(int(v) for v in values.get("feature_widths", DrStereo.feature_widths))
-    hourglass = tuple(int(v) for v in values.get("hourglass_widths", DrStereo.hourglass_widths))
-    if len(features) != 2 or len(hourglass) != 4 or min(features + hourglass) <= 0:
-        raise ConfigError("config.model.feature_widths needs 2 and hourglass_widths 4 positive "
-                          f"widths, got {features} and {hourglass}")
-    refine_width = int(values.get("refine_width", DrStereo.refine_width))
-    if refine_width <= 0:
-        raise ConfigError(f"config.model.refine_width must be > 0, got {refine_width}")
-    context = tuple(int(v) for v in values.get("context_widths", DrStereo.context_widths))
-    if len(context) != 4 or min(context) <= 0:
-        raise ConfigError(f"config.model.context_widths needs 4 positive widths, got {context}")
-    edge_width = int(values.get("edge_refine_width", DrStereo.edge_refine_width))
-    if edge_width <= 0:
-        raise ConfigError(f"config.model.edge_refine_width must be > 0, got {edge_width}")
-    mode_window = values.get("mode_window", DrStereo.mode_window)
-    if not isinstance(mode_window, int) or isinstance(mode_window, bool) or mode_window < 0:
-        raise ConfigError(f"config.model.mode_window must be an integer >= 0 (bins at 1/4 "
-                          f"resolution), got {mode_window!r}")
-    mode_threshold = values.get("mode_threshold", DrStereo.mode_threshold)
-    if (not isinstance(mode_threshold, int | float) or isinstance(mode_threshold, bool)
-            or not mode_threshold >= 0):
-        raise ConfigError(f"config.model.mode_threshold must be a number >= 0 (bins at 1/4 "
-                          f"resolution), got {mode_threshold!r}")
-    return DrStereo(max_disparity=int(max_disparity), feature_widths=features,
-                    hourglass_widths=hourglass, refine=bool(values.get("refine", True)),
-                    refine_width=refine_width,
-                    in_view_channels=bool(values.get("in_view_channels", False)),
-                    context_refine=bool(values.get("context_refine", False)),
-                    context_widths=context,
-                    stacked_aggregation=bool(values.get("stacked_aggregation", False)),
-                    edge_refine=bool(values.get("edge_refine", False)),
-                    edge_refine_width=edge_width, mode_window=mode_window,
-                    mode_threshold=float(mode_threshold))
-
-
-def model_defaults() -> dict:
-    from drjax.backbones.stereo_net import DrStereo
-
-    return {k: getattr(DrStereo, k) for k in MODEL_KEYS}
+build_model = learned.build_model
+model_defaults = learned.model_defaults
 
 
 def example_batch(crop_size, batch_size: int = 1) -> dict:
@@ -141,8 +87,6 @@ class Objective:
     loss_reduction: str = "pixel"
 
     def __call__(self, model, params, batch, rng):
-        from drjax.backbones import objectives
-
         left, right = batch["left"], batch["right"]
         if self.augment_strength > 0:
             left, right = objectives.photometric_augment(rng, left, right,
@@ -160,8 +104,6 @@ class Objective:
 
 
 def make_objective(config) -> Objective:
-    from drjax.backbones.objectives import LOSS_REDUCTIONS, LOSS_TYPES
-
     train = config.train
     loss_type = str(train.get("backbone_loss", "disparity"))
     if loss_type not in LOSS_TYPES:
@@ -246,8 +188,6 @@ SHIPPED = "shipped"  # config.train.init_from naming the weights shipped with dr
 def _weights_folder(init_from) -> pathlib.Path | None:
     """The backbone weights folder config.train.init_from names ("shipped" or a folder with a
     manifest.json); None when it names anything else (a training workdir)."""
-    from drjax.backbones import learned
-
     if str(init_from) == SHIPPED:
         return learned.WEIGHTS_DIR
     folder = pathlib.Path(str(init_from))
@@ -257,8 +197,6 @@ def _weights_folder(init_from) -> pathlib.Path | None:
 def init_manifest(init_from) -> dict | None:
     """The manifest of the backbone weights config.train.init_from names ("shipped" or a weights
     folder), as it is now; None when it names a training workdir."""
-    from drjax.backbones import learned
-
     folder = _weights_folder(init_from)
     return None if folder is None else learned._read_manifest(folder)
 
@@ -272,9 +210,6 @@ def pretrained_params(init_from, model_config):
     CheckpointError naming both model configs when the weights are of another DrStereo than
     `model_config` (config.model) describes.
     """
-    from drjax import checkpoints, tasks
-    from drjax.backbones import learned
-
     shipped = str(init_from) == SHIPPED
     folder = pathlib.Path(str(init_from))
     if _weights_folder(init_from) is not None:
@@ -284,7 +219,7 @@ def pretrained_params(init_from, model_config):
         what, whose = "weights", "the weights'"
     elif (folder / checkpoints.CONFIG_NAME).is_file():
         saved_config = checkpoints.read_config(folder)
-        if tasks.task_name(saved_config) != NAME:
+        if configuration.task_name(saved_config) != NAME:
             return None  # the trainer names the task mismatch
         saved_model, params, where = saved_config.model, None, init_from
         what, whose = "a checkpoint", "the checkpoint's"
@@ -334,8 +269,6 @@ def grow_params(params, model, seed: int = 0):
     values in the leading slice and zeros elsewhere; a module the old network lacks gets its
     fresh initialisation (PRNG `seed`); every other parameter is copied.
     """
-    import flax
-
     def grow(old, new):
         old = np.asarray(old)
         if old.shape == new.shape:
@@ -360,4 +293,5 @@ def grow_params(params, model, seed: int = 0):
 
 def _normalised_model(values) -> dict:
     """A model config as plain JSON values (tuples as lists), defaults filled in."""
-    return json.loads(json.dumps({**model_defaults(), **_values(values)}, default=list))
+    values = {**model_defaults(), **learned.config_values(values)}
+    return json.loads(json.dumps(values, default=list))

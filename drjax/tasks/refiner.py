@@ -5,45 +5,29 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
-from drjax import train_metrics
+from drjax import models, train_metrics
 from drjax.errors import ConfigError
+from drjax.models import pretrained
 
 NAME = "refiner"
 BATCH_KEYS = train_metrics.BATCH_KEYS
 
 
 def build_model(model_config):
-    from drjax.models import build_model as build_refiner
-
-    return build_refiner(model_config)
+    return models.build_model(model_config)
 
 
 def model_defaults() -> dict:
-    from drjax.models import MODEL_KEYS, DepthRefiner
-
-    return {k: getattr(DepthRefiner, k) for k in MODEL_KEYS}
+    return models.model_defaults()
 
 
-def example_batch(crop_size, batch_size: int = 1) -> dict:
-    """Zeros shaped like a training batch (for init and shape inference)."""
-    height, width = (int(v) for v in crop_size)
-    image = np.zeros((batch_size, height, width, 3), np.float32)
-    plane = np.zeros((batch_size, height, width), np.float32)
-    scalar = np.ones((batch_size,), np.float32)
-    batch = {key: plane for key in BATCH_KEYS}
-    batch.update(left=image, right=image, focal=scalar, baseline=scalar, doffs=0 * scalar,
-                 max_disparity=scalar)
-    return batch
+example_batch = train_metrics.example_batch
 
 
 def pretrained_params(init_from, model_config):
     """The params to fine-tune from when config.train.init_from names refiner weights ("shipped"
     or a weights folder, drjax.models.pretrained); None for a training workdir, which the
     trainer restores (and checks) itself."""
-    from drjax.models import pretrained
-
     folder = pretrained.resolve(init_from)
     return None if folder is None else pretrained.load_params(folder, model_config)
 
@@ -51,8 +35,6 @@ def pretrained_params(init_from, model_config):
 def init_manifest(init_from) -> dict | None:
     """The manifest of the refiner weights config.train.init_from names ("shipped" or a weights
     folder), as it is now; None when it names a training workdir."""
-    from drjax.models import pretrained
-
     folder = pretrained.resolve(init_from)
     return None if folder is None else pretrained.read_manifest(folder)
 

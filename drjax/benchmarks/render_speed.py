@@ -1,6 +1,6 @@
 """Speed of the synthetic world: pairs per second at 256x512, rendering alone and with SGBM.
 
-    python benchmarks/bench_synthetic.py [--pairs 40] [--height 256 --width 512] [--json out.json]
+    python -m drjax.benchmarks.render_speed [--pairs 40] [--height 256 --width 512] [--json F]
 
 Measures one process and a pool of all cores (the way `drjax prepare` runs), prints a table and
 writes the numbers as JSON.
@@ -58,7 +58,7 @@ def main(argv=None) -> int:
     parser.add_argument("--pairs", type=int, default=40)
     parser.add_argument("--height", type=int, default=256)
     parser.add_argument("--width", type=int, default=512)
-    parser.add_argument("--json", default="bench_synthetic.json")
+    parser.add_argument("--json", default="render_speed.json")
     args = parser.parse_args(argv)
     cores = os.cpu_count() or 1
     rows = []

@@ -1,0 +1,260 @@
+"""The numbers and words of `drjax experiment paper`: pure functions of the per-image scores.
+
+- `choose_budget`: the step budget from M's validation curve.
+- `arm_metrics`: an arm's mean +- standard error over training seeds.
+- `compare`: the paired per-image difference of two arms with its 95 % interval and verdict.
+- `comparisons_json`: docs/learned/paper_comparisons.json; `markdown`: the RESULTS.md section.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from drjax import evaluate
+
+SMOKE_LABEL = "a smoke run of the pipeline, not results"
+VERDICTS = ("reproduces", "does not reproduce", "undecided at this budget")
+# (name, arm X, arm Y, the paper's claim that X has the lower depth error than Y)
+COMPARISONS = (
+    ("M vs A", "M", "A", "Table 4: the multiplicative residual beats the naive additive one"),
+    ("M vs A_s", "M", "A_s", "Table 4 (drjax's additive): multiplicative beats the "
+     "calibration-equivariant additive"),
+    ("M vs O", "M", "O", "Table 3: two-step (backbone + DR) beats one-step (the backbone "
+     "fine-tuned on depth)"),
+    ("O+M vs O", "O+M", "O", "Table 3: DR still helps a backbone fine-tuned on depth"),
+)
+QUARTER_GAIN = 0.01
+START, END = "<!-- drjax experiment paper: start -->", "<!-- drjax experiment paper: end -->"
+
+
+def choose_budget(steps: Sequence[int], errors: Sequence[float], *,
+                  quarter_gain: float = QUARTER_GAIN) -> dict[str, Any]:
+    """The first checkpointed step B at which the last quarter of the steps (3B/4 to B) lowered
+    the validation depth error by less than `quarter_gain` (relative); the last step when none
+    does ("converged" False). errors: metres at `steps`, interpolated linearly at 3B/4."""
+    steps = [int(s) for s in steps]
+    errors = [float(e) for e in errors]
+    if len(steps) < 2:
+        raise ValueError(f"the budget curve needs at least 2 checkpoints, got {len(steps)}")
+    budget, converged, gains = steps[-1], False, {}
+    for step, error in zip(steps, errors, strict=True):
+        if 0.75 * step < steps[0]:
+            continue
+        before = float(np.interp(0.75 * step, steps, errors))
+        gains[step] = (before - error) / before if before > 0 else 0.0
+        if not converged and gains[step] < quarter_gain:
+            budget, converged = step, True
+    return {"steps": steps, "depth_error": errors, "budget": budget, "converged": converged,
+            "quarter_gain": {str(k): v for k, v in gains.items()},
+            "rule": f"first step whose last quarter gained < {100 * quarter_gain:g} %"}
+
+
+def _counted(rows) -> dict[str, Mapping[str, Any]]:
+    return {row["id"]: row for row in rows if row["num_pixels"] > 0}
+
+
+def _matrix(seed_rows: Sequence[Sequence[Mapping]], ids, metric: str) -> np.ndarray:
+    """(seeds, images) of `refined_<metric>` for `ids`."""
+    return np.array([[_counted(rows)[i][f"refined_{metric}"] for i in ids] for rows in seed_rows],
+                    np.float64)
+
+
+def _common_ids(*arms) -> list[str]:
+    ids = None
+    for seed_rows in arms:
+        for rows in seed_rows:
+            found = set(_counted(rows))
+            ids = found if ids is None else ids & found
+    return sorted(ids or ())
+
+
+def arm_metrics(seed_rows: Sequence[Sequence[Mapping]]) -> dict[str, dict[str, float]]:
+    """Per metric {"mean", "se"} over training seeds (each seed's per-image mean); with one
+    seed the standard error over images instead (no seed spread to measure)."""
+    ids = _common_ids(seed_rows)
+    result = {}
+    for metric in evaluate.METRIC_NAMES:
+        values = _matrix(seed_rows, ids, metric)
+        per_seed = values.mean(axis=1)
+        if len(per_seed) >= 2:
+            se = per_seed.std(ddof=1) / math.sqrt(len(per_seed))
+        else:
+            se = values[0].std(ddof=1) / math.sqrt(values.shape[1]) if values.shape[1] > 1 else 0.0
+        result[metric] = {"mean": float(per_seed.mean()), "se": float(se)}
+    return result
+
+
+def verdict(ci95: Sequence[float]) -> str:
+    """For a claim "X lower than Y" and the interval of X - Y: below 0 reproduces it, above 0
+    contradicts it, across 0 decides nothing."""
+    low, high = ci95
+    if high < 0:
+        return VERDICTS[0]
+    if low > 0:
+        return VERDICTS[1]
+    return VERDICTS[2]
+
+
+def compare(x_rows, y_rows, *, metric: str = "depth_error") -> dict[str, Any]:
+    """Arm X minus arm Y on the images both scored: per image, each arm's mean over its
+    training seeds. The standard error adds the images' (paired differences) and the training
+    seeds' (the spread of the seed-by-seed differences, when both arms have >= 2 seeds)."""
+    ids = _common_ids(x_rows, y_rows)
+    if len(ids) < 2:
+        raise ValueError(f"a comparison needs at least 2 common images, got {len(ids)}")
+    x, y = _matrix(x_rows, ids, metric), _matrix(y_rows, ids, metric)
+    per_image = x.mean(axis=0) - y.mean(axis=0)
+    se_images = per_image.std(ddof=1) / math.sqrt(len(ids))
+    paired = min(len(x), len(y))
+    by_seed = (x[:paired] - y[:paired]).mean(axis=1)
+    se_seeds = by_seed.std(ddof=1) / math.sqrt(paired) if paired >= 2 else 0.0
+    difference, se = float(per_image.mean()), float(math.hypot(se_images, se_seeds))
+    ci95 = [difference - 1.96 * se, difference + 1.96 * se]
+    return {"metric": metric, "difference": difference, "se": se, "ci95": ci95,
+            "verdict": verdict(ci95)}
+
+
+def backbone_metrics(rows) -> dict[str, dict[str, float]]:
+    """The backbone's {"mean", "se"} per metric on its images (SE over images)."""
+    return arm_metrics([rows])
+
+
+def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[str, Any]
+                     ) -> dict[str, Any]:
+    """paper_comparisons.json. arms: name -> {"rows": per-seed rows, "training_seeds",
+    "steps", "wall_seconds"}."""
+    out_arms = {name: {"training_seeds": list(arm["training_seeds"]), "steps": int(arm["steps"]),
+                       "wall_seconds": float(arm["wall_seconds"]),
+                       "metrics": arm_metrics(arm["rows"])} for name, arm in arms.items()}
+    comparisons = {name: compare(arms[x]["rows"], arms[y]["rows"])
+                   for name, x, y, _ in COMPARISONS if x in arms and y in arms}
+    return {"sealed": {"seeds": list(sealed["seeds"]), "pairs": int(sealed["pairs"])},
+            "backbone": {"metrics": backbone_metrics(backbone_rows)},
+            "arms": out_arms, "comparisons": comparisons}
+
+
+def _cell(name: str, value: Mapping[str, float]) -> str:
+    return evaluate.format_value(name, value["mean"], value["se"])
+
+
+def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
+    """The RESULTS.md section: arms, comparisons with verdicts, the curve, Figs 1 and 2, the
+    surface number and the cross-calibration. details: "command", "machine", "quick", "budget"
+    (curve or None), "learning_rate" (O's choice or None), "quadratic", "surface", "crosscal",
+    "seeds" (validation and training seeds), "backbone_weights"."""
+    names = evaluate.METRIC_NAMES
+    header = "| | " + " | ".join(evaluate.METRIC_TITLES[n] for n in names) + " |"
+    rule = "|---" * (len(names) + 1) + "|"
+    base = report["backbone"]["metrics"]
+    lines = ["## The paper's comparisons on the sealed test set (Tables 1, 3, 4; Figs 1, 2)", ""]
+    if details["quick"]:
+        lines += [f"**This is {SMOKE_LABEL}**: tiny images, data and steps (`--quick`), so that "
+                  "CI runs every step; no number here says anything about the paper.", ""]
+    sealed = report["sealed"]
+    lines += [
+        "Regenerate (finished runs are reused, unfinished ones resume):", "", "```",
+        details["command"], "```", "",
+        f"Sealed test set: {sealed['pairs']} synthetic pairs of seed(s) "
+        f"{', '.join(map(str, sealed['seeds']))} (used for these tables only; docs/RESULTS.md "
+        f"§ Seeds). Training scenes: seed {details['seeds']['training']}; choices (budget, O's "
+        f"learning rate) on validation seeds {details['seeds']['validation']}. Backbone weights "
+        f"{details['backbone_weights']}. Machine: {details['machine']}. Mean ± standard error "
+        "over training seeds; per-image means over pixels <= 100 m.", "",
+        header, rule, "| backbone | " + " | ".join(_cell(n, base[n]) for n in names) + " |"]
+    for name, arm in report["arms"].items():
+        lines.append(f"| {name} ({len(arm['training_seeds'])} seeds, {arm['steps']} steps, "
+                     f"{arm['wall_seconds']:.0f} s/run) | "
+                     + " | ".join(_cell(n, arm["metrics"][n]) for n in names) + " |")
+    lines += ["", "| Claim | X − Y depth error (m) | 95 % interval | verdict |",
+              "|---|---|---|---|"]
+    claims = {name: claim for name, _, _, claim in COMPARISONS}
+    for name, c in report["comparisons"].items():
+        lines.append(f"| {name}: {claims[name]} | {c['difference']:+.3f} ± {c['se']:.3f} | "
+                     f"[{c['ci95'][0]:+.3f}, {c['ci95'][1]:+.3f}] | {c['verdict']} |")
+    if "M" in report["arms"]:
+        change = evaluate.relative_change(base["depth_error"]["mean"],
+                                          report["arms"]["M"]["metrics"]["depth_error"]["mean"])
+        lines += ["", f"Table 1: arm M changed the depth error by {100 * change:+.1f} % "
+                  "(the paper's lowest gain: -15.5 %)."]
+    lines += [""] + _budget_lines(details.get("budget")) + _rate_lines(details.get("learning_rate"))
+    lines += _figure_lines(details)
+    return "\n".join(lines) + "\n"
+
+
+def _budget_lines(curve) -> list[str]:
+    if curve is None:
+        return ["Budget: given on the command line (`--budget`).", ""]
+    steps = " | ".join(str(s) for s in curve["steps"])
+    errors = " | ".join(f"{e:.3f}" for e in curve["depth_error"])
+    return [f"Budget: {curve['budget']} steps, M's validation curve ({curve['rule']}; "
+            f"{'met' if curve['converged'] else 'not met by the longest run'}), validation seed "
+            f"{curve['validation']['seed']}, {curve['validation']['pairs']} pairs:", "",
+            f"| step | {steps} |", "|---" * (len(curve["steps"]) + 1) + "|",
+            f"| depth error (m) | {errors} |", ""]
+
+
+def _rate_lines(choice) -> list[str]:
+    if choice is None:
+        return []
+    cells = ", ".join(f"{rate}: {m['depth_error']:.3f} m" for rate, m in choice["metrics"].items())
+    return [f"O's learning rate: {choice['chosen']:g}, the lowest backbone depth error on "
+            f"validation seed {choice['validation']['seed']} ({cells}).", ""]
+
+
+def _figure_lines(details) -> list[str]:
+    lines = []
+    quadratic = details.get("quadratic")
+    if quadratic is not None:
+        a = {k: quadratic["coefficients"][k]["a"] for k in ("backbone", "refined")}
+        far = quadratic["far_bins"]
+        lines += ["Fig. 2 (arm M, first training seed): median error per 1 m bin of true depth "
+                  f"with the fitted quadratic; a {a['backbone']:.3e} -> {a['refined']:.3e} 1/m; "
+                  f"beyond {far['beyond_m']:g} m the median error is lower after DR in "
+                  f"{far['bins_lower_after']} of {far['bins']} bins.", "",
+                  "![quadratic](paper/quadratic.png)", ""]
+    surface = details.get("surface")
+    if surface is not None and surface["planar_pixels"]:
+        lines += ["Fig. 1 (arm M): shading images of the backbone, DR and the ground truth. "
+                  "Surface number, mean |ΔZ − ΔZ_gt| / Z_gt on the "
+                  f"{surface['planar_pixels']} evaluated pixels whose truth is planar: "
+                  f"{surface['backbone']:.4f} before DR, {surface['refined']:.4f} after "
+                  f"({100 * evaluate.relative_change(surface['backbone'], surface['refined']):+.1f}"
+                  " %).", "", "![shading](paper/shading.png)", ""]
+    cross = details.get("crosscal")
+    if cross is not None:
+        from drjax.experiments.crosscal import crosscal_markdown
+
+        lines += ["Cross-calibration (arm M, trained on the default camera, no retraining):", "",
+                  crosscal_markdown(cross).rstrip(), ""]
+    return lines
+
+
+def replace_section(text: str, section: str) -> str:
+    """`text` with its paper section (between START and END) replaced, or appended."""
+    block = f"{START}\n{section.rstrip()}\n{END}\n"
+    start, end = text.find(START), text.find(END)
+    if 0 <= start < end:
+        return text[:start] + block + text[end + len(END):].lstrip("\n")
+    return text.rstrip("\n") + "\n\n" + block
+
+
+def published_section(text: str) -> str | None:
+    start, end = text.find(START), text.find(END)
+    return text[start + len(START):end].strip("\n") if 0 <= start < end else None
+
+
+def carry_over(old: str, text: str) -> str:
+    """`text` (a regenerated RESULTS.md) with the paper section and the hand-written "## Seeds"
+    section of the page it replaces, `old`, kept."""
+    paper = published_section(old)
+    text = text if paper is None else replace_section(text, paper)
+    start = old.find("\n## Seeds\n")
+    if start < 0:
+        return text
+    ends = [i for i in (old.find("\n## ", start + 1), old.find("\n<!-- ", start + 1)) if i >= 0]
+    seeds = old[start + 1:min(ends, default=len(old))].rstrip("\n") + "\n"
+    return text if seeds in text else text.rstrip("\n") + "\n\n" + seeds

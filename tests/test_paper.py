@@ -1,0 +1,234 @@
+"""`drjax experiment paper`: the statistics and verdicts on known numbers, the naive additive
+arm's model, the bad-input errors, and the quick mode end to end (with its resume)."""
+
+import copy
+import json
+import math
+
+import jax
+import numpy as np
+import pytest
+from _tiny_backbone import write_tiny_weights
+
+from drjax import cli, evaluate
+from drjax.errors import ConfigError, InputError
+from drjax.experiments import analysis, paper, paper_report
+from drjax.models import build_model
+
+
+def rows(values, *, metric="depth_error", ids=None):
+    """evaluate-style per-image rows whose refined `metric` is `values` (others 1.0)."""
+    ids = ids or [f"img{i}" for i in range(len(values))]
+    return [{"id": i, "num_pixels": 10, **{f"refined_{m}": 1.0 for m in evaluate.METRIC_NAMES},
+             f"refined_{metric}": float(v)} for i, v in zip(ids, values, strict=True)]
+
+
+# --- numbers ------------------------------------------------------------------------------------
+
+def test_the_budget_is_the_first_step_whose_last_quarter_gained_under_one_percent():
+    steps = [1000, 2000, 3000, 4000, 5000, 6000, 7000, 8000]
+    errors = [3.0, 2.5, 2.2, 2.0, 1.99, 1.985, 1.984, 1.984]
+    curve = paper_report.choose_budget(steps, errors)
+    # 4000: 3000 -> 4000 gained 9 %; 5000: 3750 (2.05) -> 1.99 gained 2.9 %; 6000: 4500 (1.995)
+    # -> 1.985 gained 0.5 %.
+    assert curve["budget"] == 6000 and curve["converged"]
+    assert curve["quarter_gain"]["4000"] == pytest.approx((2.2 - 2.0) / 2.2)
+    still_falling = paper_report.choose_budget([100, 200, 300, 400], [4.0, 3.0, 2.0, 1.0])
+    assert still_falling["budget"] == 400 and not still_falling["converged"]
+    with pytest.raises(ValueError, match="2 checkpoints"):
+        paper_report.choose_budget([100], [1.0])
+
+
+def test_arm_metrics_are_the_mean_and_standard_error_over_training_seeds():
+    result = paper_report.arm_metrics([rows([1.0, 3.0]), rows([3.0, 5.0])])
+    # Seed means 2 and 4: mean 3, SE = std(ddof=1) / sqrt(2) = sqrt(2) / sqrt(2) = 1.
+    assert result["depth_error"] == pytest.approx({"mean": 3.0, "se": 1.0})
+    one_seed = paper_report.arm_metrics([rows([1.0, 3.0])])["depth_error"]
+    assert one_seed == pytest.approx({"mean": 2.0, "se": math.sqrt(2.0) / math.sqrt(2.0)})
+
+
+def test_a_comparison_is_the_paired_difference_with_image_and_seed_noise():
+    x = [rows([1.0, 2.0, 3.0, 4.0]), rows([1.2, 2.2, 3.2, 4.2])]
+    y = [rows([2.0, 3.0, 4.0, 5.0]), rows([2.0, 3.0, 4.0, 5.0])]
+    result = paper_report.compare(x, y)
+    # Every image: X's seed mean is 0.9 below Y's; the seeds differ by 0.2 (SE 0.1), the images
+    # not at all.
+    assert result["difference"] == pytest.approx(-0.9)
+    assert result["se"] == pytest.approx(0.1)
+    assert result["ci95"] == pytest.approx([-0.9 - 0.196, -0.9 + 0.196])
+    assert result["verdict"] == "reproduces" and result["metric"] == "depth_error"
+    assert paper_report.compare(y, x)["verdict"] == "does not reproduce"
+    noisy = paper_report.compare([rows([1.0, 5.0, 1.0, 5.0])], [rows([3.0, 3.0, 3.0, 3.0])])
+    assert noisy["difference"] == 0.0 and noisy["verdict"] == "undecided at this budget"
+
+
+def test_the_surface_number_is_zero_on_a_true_plane_and_grows_with_texture():
+    rows_, cols = np.mgrid[0:20, 0:30].astype(np.float64)
+    plane = 1.0 / (0.05 + 0.001 * rows_ + 0.0005 * cols)  # a plane: 1/Z linear in the image
+    pixels = analysis.planar_pixels(plane)
+    assert pixels.sum() == 18 * 28  # every pixel with four neighbours
+    assert analysis.surface_error(plane, plane, pixels) == (0.0, 18 * 28)
+    grid = plane * (1.0 + 0.01 * ((rows_ + cols) % 2))  # a checkerboard texture of 1 %
+    total, count = analysis.surface_error(grid, plane, pixels)
+    assert total / count == pytest.approx(0.04, rel=0.1)
+    bent = plane.copy()
+    bent[:, 15:] = plane[:, 15:] * 1.3  # a depth step: not planar around it
+    assert not analysis.planar_pixels(bent)[5, 14:16].any()
+
+
+def test_the_naive_additive_residual_is_metres_not_rescaled_per_image():
+    inputs = dict(left=np.full((1, 8, 8, 3), 0.5, np.float32),
+                  right=np.full((1, 8, 8, 3), 0.5, np.float32),
+                  disparity_backbone=np.full((1, 8, 8), 4.0, np.float32),
+                  focal=np.array([100.0], np.float32), baseline=np.array([0.4], np.float32))
+    depth = {}
+    for mode in ("additive_naive", "additive"):
+        model = build_model({"features": (4, 8), "mode": mode})
+        params = jax.jit(model.init)(jax.random.key(0, impl="rbg"), **inputs)
+        params = jax.tree_util.tree_map_with_path(  # the head outputs 0.5 everywhere
+            lambda path, v: v + 0.5 if "residual_head" in str(path) and "bias" in str(path)
+            else v, params)
+        depth[mode] = {k: float(jax.jit(model.apply)(params, **dict(inputs, baseline=b))["depth"]
+                                .mean()) for k, b in (("1x", inputs["baseline"]),
+                                                      ("2x", 2 * inputs["baseline"]))}
+    # Z_a = 100 * 0.4 / 4 = 10 m: naive adds 0.5 m on both cameras, the rescaled one 0.5 Z_a.
+    assert depth["additive_naive"] == pytest.approx({"1x": 10.5, "2x": 20.5})
+    assert depth["additive"] == pytest.approx({"1x": 15.0, "2x": 30.0})
+
+
+# --- bad input ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("argv, message", [
+    (["--budget", "lots"], "neither a positive step count nor 'auto'; choose N"),
+    (["--budget", "0"], "choose N (optimizer steps, e.g. 4000) or auto"),
+    (["--arms", "M,B"], "--arms: no arm named 'B'; choose from M, A, A_s, O, O+M"),
+    (["--quick", "--publish", "docs"], "smoke run of the pipeline, not results; it does not"),
+    (["--training-seeds", "0"], "--training-seeds must be >= 1"),
+])
+def test_bad_input_is_one_clear_error_listing_the_choices(tmp_path, capsys, argv, message):
+    code = cli.main(["experiment", "paper", "--out", str(tmp_path / "out"), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and err.startswith("drjax experiment: error:")
+    assert not (tmp_path / "out" / "runs").exists()  # refused before any work
+
+
+def test_parse_arms_keeps_the_arm_order_and_the_budget_takes_auto():
+    assert paper.parse_arms("O+M, M") == ("M", "O+M") and paper.parse_arms(None) == paper.ARMS
+    assert paper.parse_budget("auto") == "auto" and paper.parse_budget("4000") == 4000
+    with pytest.raises(ConfigError):
+        paper.parse_budget("4000.5")
+
+
+def test_a_run_folder_of_another_recipe_is_refused_naming_the_difference(tmp_path):
+    recipe = {"arm": "M", "steps": 4000, "backbone_weights": "abc", "config_hash": "1"}
+    paper.require_recipe(tmp_path, recipe)
+    paper.require_recipe(tmp_path, dict(recipe))  # the same recipe: accepted
+    with pytest.raises(InputError) as caught:
+        paper.require_recipe(tmp_path, {**recipe, "backbone_weights": "def", "steps": 2000})
+    text = str(caught.value)
+    assert "backbone_weights: 'abc' there, 'def' now" in text
+    assert "steps: 4000 there, 2000 now" in text
+    assert str(tmp_path) in text and "config_hash" not in text
+
+
+# --- the quick mode end to end ------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    """The whole pipeline, every arm and the auto budget, on a tiny random backbone at 48x96."""
+    root = tmp_path_factory.mktemp("paper")
+    weights = write_tiny_weights(root / "weights")
+    argv = ["experiment", "paper", "--out", str(root / "out"), "--quick", "--height", "48",
+            "--width", "96", "--backbone-checkpoint", str(weights)]
+    assert cli.main(argv) == 0
+    return {"root": root, "out": root / "out", "argv": argv,
+            "report": json.loads((root / "out" / "paper_comparisons.json").read_text())}
+
+
+def numbers(tree):
+    if isinstance(tree, dict):
+        return [v for value in tree.values() for v in numbers(value)]
+    if isinstance(tree, list):
+        return [v for value in tree for v in numbers(value)]
+    return [tree]
+
+
+@pytest.mark.slow
+def test_quick_mode_writes_the_json_with_exactly_the_issue_keys(quick):
+    report = copy.deepcopy(quick["report"])
+    assert set(report) == {"sealed", "backbone", "arms", "comparisons"}
+    assert report["sealed"] == {"seeds": [1000], "pairs": paper.QUICK.sealed_pairs}
+    assert set(report["arms"]) == set(paper.ARMS)
+    for arm in report["arms"].values():
+        assert set(arm) == {"training_seeds", "steps", "wall_seconds", "metrics"}
+        assert arm["training_seeds"] == [0, 1] and arm["steps"] >= 1
+        assert set(arm["metrics"]) == set(evaluate.METRIC_NAMES)
+        assert all(set(m) == {"mean", "se"} for m in arm["metrics"].values())
+    assert set(report["backbone"]) == {"metrics"}
+    assert set(report["comparisons"]) == {"M vs A", "M vs A_s", "M vs O", "O+M vs O"}
+    for comparison in report["comparisons"].values():
+        assert set(comparison) == {"metric", "difference", "se", "ci95", "verdict"}
+        assert comparison["verdict"] in paper_report.VERDICTS
+        low, high = comparison["ci95"]
+        assert low <= comparison["difference"] <= high
+        del comparison["verdict"], comparison["metric"]
+    values = numbers(report)
+    assert values and all(isinstance(v, int | float) and math.isfinite(v) for v in values)
+
+
+@pytest.mark.slow
+def test_quick_mode_says_it_is_a_smoke_run_and_draws_the_figures(quick):
+    text = (quick["out"] / "PAPER.md").read_text()
+    assert paper.SMOKE_LABEL in text
+    for line in ("| M vs A:", "Budget:", "O's learning rate:", "Fig. 2", "Surface number",
+                 "Cross-calibration"):
+        assert line in text
+    for name in ("quadratic.png", "shading.png"):
+        assert (quick["out"] / "paper" / name).read_bytes()[:4] == b"\x89PNG"
+    record = json.loads((quick["out"] / "runs" / "M" / "seed0" / "run.json").read_text())
+    assert record["steps"] >= 1 and record["wall_seconds"] > 0 and record["sessions"][0]["machine"]
+
+
+@pytest.mark.slow
+def test_the_same_command_again_resumes_without_training(quick, monkeypatch):
+    from drjax.experiments import _common
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("the rerun trained")
+
+    monkeypatch.setattr(_common, "train", no_training)
+    assert cli.main(quick["argv"]) == 0
+    again = json.loads((quick["out"] / "paper_comparisons.json").read_text())
+    assert again == quick["report"]
+
+
+@pytest.mark.slow
+def test_a_rerun_with_another_budget_is_refused_naming_the_run(quick, capsys):
+    argv = [a for a in quick["argv"]] + ["--budget", "3", "--arms", "A"]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "holds a run made with another recipe" in err and "steps:" in err
+    assert "A" in err and "seed0" in err
+
+
+def test_regenerated_results_pages_keep_the_paper_section_and_the_seeds(tmp_path):
+    from drjax.experiments import results
+
+    page = tmp_path / "RESULTS.md"
+    section = "## The paper's comparisons\n\n| M vs A | reproduces |"
+    page.write_text(paper_report.replace_section("# old\n\n## Seeds\n\n| sealed | 1000 |\n",
+                                                 section))
+    assert paper_report.published_section(page.read_text()) == section
+    text = results._keep_targets(page, "# drjax results\n\nnew numbers\n")
+    assert text.startswith("# drjax results\n\nnew numbers")
+    assert paper_report.published_section(text) == section
+    assert "## Seeds\n\n| sealed | 1000 |" in text
+    again = paper_report.replace_section(text, "## The paper's comparisons\n\nnew")
+    assert again.count(paper_report.START) == 1 and "| M vs A |" not in again
+
+
+def test_the_old_module_name_is_an_alias_of_the_renamed_one():
+    from drjax.experiments import default, embedded
+    from drjax.experiments.default import Setup
+
+    assert default is embedded and Setup is embedded.Setup
