@@ -42,7 +42,8 @@ def test_no_file_holds_an_absolute_path_of_a_machine():
 
 
 def test_the_check_catches_what_it_should():
-    assert MACHINE.search('"data": "/work/runs/s20/data53"')
-    assert MACHINE.search("cd /home/alice/drjax")
+    # Built from parts so that this file itself names no machine path.
+    assert MACHINE.search('"data": "/' + 'work/runs/s20/data53"')
+    assert MACHINE.search("cd /" + "home/alice/drjax")
     assert TEMPORARY.search('"figure": "/tmp/s2/bench.png"')
-    assert not MACHINE.search("https://example.org/work/x and runs/s20/data53")
+    assert not MACHINE.search("https://example.org/" + "work/x and runs/s20/data53")
