@@ -150,3 +150,17 @@ def _intersect_sphere(obj, origin, dx, dy):
     lon = np.arctan2(local[..., 0], -local[..., 2])
     lat = np.arcsin(np.clip(local[..., 1], -1.0, 1.0))
     return depth, lon * radius, lat * radius, normal
+
+
+def sphere_pixel_box(centre, radius: float, origin_x: float, cx: float, cy: float, config):
+    """The image rectangle (v0, v1, u0, u1), in pixels, that holds a sphere of `radius` metres at
+    `centre` (camera frame of the camera at x = `origin_x`, metres) wholly in front of it; None
+    when it projects outside the image. `config` gives focal (px), height and width (px)."""
+    xs = centre[0] - origin_x + np.array([-1, 1]) * radius
+    ys = centre[1] + np.array([-1, 1]) * radius
+    zs = np.array([centre[2] - radius, centre[2] + radius])
+    us = config.focal * xs[:, None] / zs[None, :] + cx
+    vs = config.focal * ys[:, None] / zs[None, :] + cy
+    u0, u1 = max(int(np.floor(us.min())), 0), min(int(np.ceil(us.max())) + 1, config.width)
+    v0, v1 = max(int(np.floor(vs.min())), 0), min(int(np.ceil(vs.max())) + 1, config.height)
+    return None if u0 >= u1 or v0 >= v1 else (v0, v1, u0, u1)

@@ -43,6 +43,7 @@ from drjax.data.primitives import (  # noqa: F401 - public here since before pri
     _Rectangle,
     _rotation,
     make_texture,
+    sphere_pixel_box,
 )
 from drjax.geometry import Calibration
 
@@ -207,19 +208,9 @@ def _random_object(rng, config: SyntheticConfig, kind_texture: str) -> _Object:
 
 def _pixel_box(obj: _Object, origin_x: float, cx: float, cy: float, config) -> tuple | None:
     """The image rectangle (v0, v1, u0, u1) that contains the object's bounding sphere."""
-    z0 = obj.centre[2] - obj.radius
-    if z0 <= 0.05:
+    if obj.centre[2] - obj.radius <= 0.05:
         return None
-    corners_x = obj.centre[0] - origin_x + np.array([-1, 1]) * obj.radius
-    corners_y = obj.centre[1] + np.array([-1, 1]) * obj.radius
-    zs = np.array([z0, obj.centre[2] + obj.radius])
-    us = config.focal * corners_x[:, None] / zs[None, :] + cx
-    vs = config.focal * corners_y[:, None] / zs[None, :] + cy
-    u0, u1 = max(int(np.floor(us.min())), 0), min(int(np.ceil(us.max())) + 1, config.width)
-    v0, v1 = max(int(np.floor(vs.min())), 0), min(int(np.ceil(vs.max())) + 1, config.height)
-    if u0 >= u1 or v0 >= v1:
-        return None
-    return v0, v1, u0, u1
+    return sphere_pixel_box(obj.centre, obj.radius, origin_x, cx, cy, config)
 
 
 def _shade(albedo, normal, light, ambient):

@@ -37,6 +37,7 @@ from drjax.data.primitives import (
     _Rectangle,
     _rotation,
     make_texture,
+    sphere_pixel_box,
 )
 
 BIG = 1e5  # half-size of an unbounded plane, metres (before scaling)
@@ -273,17 +274,9 @@ def _pixel_box(item: Item, origin_x, cx, cy, config):
     """(v0, v1, u0, u1) holding the item's bounding sphere; the whole image when it is
     unbounded or reaches the camera plane; None when it projects outside the image."""
     full = (0, config.height, 0, config.width)
-    z0 = item.centre[2] - item.radius
-    if item.radius >= BIG / 10 or z0 <= 0.05:
+    if item.radius >= BIG / 10 or item.centre[2] - item.radius <= 0.05:
         return full if item.radius >= BIG / 10 or item.centre[2] + item.radius > 0.05 else None
-    xs = item.centre[0] - origin_x + np.array([-1, 1]) * item.radius
-    ys = item.centre[1] + np.array([-1, 1]) * item.radius
-    zs = np.array([z0, item.centre[2] + item.radius])
-    us = config.focal * xs[:, None] / zs[None, :] + cx
-    vs = config.focal * ys[:, None] / zs[None, :] + cy
-    u0, u1 = max(int(np.floor(us.min())), 0), min(int(np.ceil(us.max())) + 1, config.width)
-    v0, v1 = max(int(np.floor(vs.min())), 0), min(int(np.ceil(vs.max())) + 1, config.height)
-    return None if u0 >= u1 or v0 >= v1 else (v0, v1, u0, u1)
+    return sphere_pixel_box(item.centre, item.radius, origin_x, cx, cy, config)
 
 
 def geometry_pass(world: World, origin, cx, cy, config) -> GBuffer:
