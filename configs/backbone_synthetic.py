@@ -135,6 +135,11 @@ STAGES = {
         "train.keep_checkpoints": 12},
         "candidate for real scenes: the shipped weights on scenes of `--world mixed`, half "
         "classic, half floors, walls, tables and steps with photographed textures (not shipped)"),
+    "rich_long": ("20", False, (_NEW, 71, 8000, "mixed"), {
+        "seed": 71, "train.init_from": "shipped", "train.steps": 4000,
+        "train.checkpoint_every": 400, "train.keep_checkpoints": 12},
+        "candidate for real scenes: rich_world's recipe for 4000 steps on 8000 fresh mixed "
+        "pairs, each seen once (chosen on validation by the rule in docs/BACKBONE.md)"),
 }
 
 

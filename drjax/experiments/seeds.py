@@ -34,6 +34,7 @@ USED = {
     "refiner training data": (2, 11, 13, 15, 16, 18, 19, 42, 48, 60),
     "backbone and refiner comparisons": (*range(21, 47), 49, 50, 51, 52, 55, 58, 59, 61, 62),
     "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_world)": (70,),
+    "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_long)": (71,),
     "validation of rich-world backbones (80: rich world, 81: classic world)": (80, 81),
     "transfer to foreign backbones (drjax.benchmarks.transfer)": (90, 91, 92),
 }
