@@ -22,7 +22,7 @@ import orbax.checkpoint as ocp
 from drjax import configuration, write_faults
 from drjax.atomic_files import atomic_write
 from drjax.data import pipeline
-from drjax.errors import CheckpointError
+from drjax.errors import CheckpointError, InputError
 
 CONFIG_NAME = "config.json"
 # Which backbone made the disparities a refiner was trained on (drjax infer's default backbone).
@@ -211,6 +211,23 @@ def kept_steps(workdir) -> list[int]:
         return sorted(int(s) for s in checkpointer.manager.all_steps())
     finally:
         checkpointer.close()
+
+
+def chosen_step(workdir, step: int | None = None) -> int:
+    """`step` when `workdir` keeps a complete checkpoint of it, else (None) its latest step.
+
+    InputError naming `workdir` and the kept steps when none of `step` is kept (what a
+    `--step` flag reports); CheckpointError when it keeps no checkpoint at all."""
+    kept = kept_steps(workdir)
+    if step is None:
+        if not kept:
+            raise CheckpointError(f"{pathlib.Path(workdir).absolute() / CHECKPOINT_DIR}: no "
+                                  "complete checkpoint found")
+        return kept[-1]
+    if int(step) not in kept:
+        raise InputError(f"no checkpoint of step {int(step)} in this training workdir (steps "
+                         f"kept: {', '.join(map(str, kept)) or 'none'})", workdir)
+    return int(step)
 
 
 def latest_step(workdir) -> int | None:

@@ -81,3 +81,37 @@ def follow(init_from, weights_stage: WeightsStage, workdir_stage: WorkdirStage,
         stage["init_from"] = previous
     stage["total_steps"] = int(stage["steps"] or 0) + int((previous or {}).get("total_steps") or 0)
     return stage
+
+
+def flatten(record) -> list[dict] | None:
+    """The stages of a record `follow` nests, oldest first, each without "init_from": the flat
+    list the shipped manifests hold under "init_from" (stage 1 first, the stage just before
+    last). An "init_from" that already is such a list (weights packaged on top of shipped
+    ones) stays in front as it is; a stage that names no "stage" is numbered by its place.
+    None for None (random init)."""
+    if not record:
+        return None
+    stages: list[dict] = []
+
+    def visit(node):
+        if isinstance(node, list | tuple):
+            for item in node:
+                visit(item)
+        elif isinstance(node, dict):
+            visit(node.get("init_from"))
+            stages.append({key: value for key, value in node.items() if key != "init_from"})
+
+    visit(record)
+    for number, stage in enumerate(stages, 1):
+        stage.setdefault("stage", str(number))
+    return stages
+
+
+def previous_total_steps(init_from) -> int | None:
+    """The "total_steps" of the stage a run started from, in a nested record or a flat list (its
+    last entry); None when it does not say."""
+    if isinstance(init_from, list | tuple):
+        init_from = init_from[-1] if init_from else None
+    if isinstance(init_from, dict) and init_from.get("total_steps") is not None:
+        return int(init_from["total_steps"])
+    return None

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import pathlib
+import re
 
 import jax
 import numpy as np
@@ -62,6 +64,38 @@ def read_params(folder, template, *, architecture: str, what: str):
         raise CheckpointError(f"{path}: weights have other shapes than the {architecture} its "
                               "config describes (a checkpoint of another architecture?)")
     return params
+
+
+# An absolute path inside a string (a value, or a token of a command line), not part of a URL
+# or of a longer relative path.
+_ABSOLUTE = re.compile(r"(?<![\w.:/~-])/[^\s'\"=,;()\[\]{}]*")
+
+
+def portable(value, *, run_area=None):
+    """`value` (a manifest, or any JSON value) with every absolute path made relative: to the
+    current folder when it lies inside it (the checkout, as `runs/s20/data53`), else to
+    `run_area` (e.g. the folder holding the training workdir) when inside that, else its last
+    name. A manifest then reads the same in every clone and names no folder of the machine."""
+    bases = [pathlib.Path.cwd().absolute()]
+    if run_area is not None:
+        bases.append(pathlib.Path(run_area).absolute())
+
+    def relative(match) -> str:
+        path = pathlib.Path(os.path.normpath(match.group(0)))
+        for base in bases:
+            if path == base:
+                return "."
+            if path.is_relative_to(base):
+                return str(path.relative_to(base))
+        return path.name or "."
+
+    if isinstance(value, str):
+        return _ABSOLUTE.sub(relative, value)
+    if isinstance(value, dict):
+        return {key: portable(item, run_area=run_area) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [portable(item, run_area=run_area) for item in value]
+    return value
 
 
 def fingerprint(params) -> str:

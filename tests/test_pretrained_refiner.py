@@ -82,13 +82,16 @@ def test_a_packaged_fine_tuned_run_records_the_stage_it_started_from(weights, tm
                          "--out", str(tmp_path / f"{workdir}_weights")]) == 0
     stage2 = json.loads((tmp_path / "stage2_weights" / "manifest.json").read_text())
     assert stage2["steps"] == 2
-    assert stage2["init_from"]["from"] == str(copy)
-    assert stage2["init_from"]["made_by"] == "made by the test"
-    assert stage2["init_from"]["steps"] == 6
+    # init_from: a flat list, stage 1 first, folders named relative to the run area.
+    (previous,) = stage2["init_from"]
+    assert previous["from"] == copy.name
+    assert previous["made_by"] == "made by the test"
+    assert previous["steps"] == 6
     assert stage2["total_steps"] == 8 == pretrained.training_steps(stage2)
     from_run = json.loads((tmp_path / "from_run_weights" / "manifest.json").read_text())
-    assert from_run["init_from"]["from"] == str(run)
-    assert from_run["init_from"]["planned_steps"] == 6 == from_run["init_from"]["steps"]
+    (previous,) = from_run["init_from"]
+    assert previous["from"] == run.name
+    assert previous["planned_steps"] == 6 == previous["steps"]
     assert from_run["total_steps"] == 8
     first = json.loads((out / "manifest.json").read_text())
     assert "init_from" not in first and pretrained.training_steps(first) == 6
@@ -98,10 +101,11 @@ def test_a_packaged_fine_tuned_run_records_the_stage_it_started_from(weights, tm
     assert cli.main(["refiner", "package", "--workdir", str(tmp_path / "stage3"),
                      "--out", str(tmp_path / "stage3_weights")]) == 0
     stage3 = json.loads((tmp_path / "stage3_weights" / "manifest.json").read_text())
-    assert stage3["init_from"]["from"] == str(tmp_path / "from_run")
-    assert stage3["init_from"]["init_from"]["from"] == str(run)
-    assert "init_from" not in stage3["init_from"]["init_from"]
-    assert stage3["init_from"]["total_steps"] == 8
+    first, second = stage3["init_from"]
+    assert first["from"] == run.name and second["from"] == "from_run"
+    assert "init_from" not in first and "init_from" not in second
+    assert [first["stage"], second["stage"]] == ["1", "2"]
+    assert second["total_steps"] == 8
     assert stage3["total_steps"] == 3 + 2 + 6 == pretrained.training_steps(stage3)
 
 

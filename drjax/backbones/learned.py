@@ -112,13 +112,17 @@ def _load_weights_folder(folder: pathlib.Path):
     return model, params, manifest
 
 
-def _load_workdir(workdir: pathlib.Path):
+def _load_workdir(workdir: pathlib.Path, step: int | None = None):
+    """(model, params, manifest) of the latest checkpoint in a backbone training `workdir`, or
+    of `step`, one it keeps (InputError naming the kept steps otherwise)."""
     saved = checkpoints.read_config(workdir)
     if configuration.task_name(saved) != "backbone":
         raise CheckpointError(
             f"{workdir}: holds a checkpoint of task {configuration.task_name(saved)!r}, not a "
             "learned stereo backbone (train one with configs/backbone_synthetic.py)")
-    params, config = checkpoints.restore_params(workdir)
+    if step is not None:
+        step = checkpoints.chosen_step(workdir, step)
+    params, config = checkpoints.restore_params(workdir, step=step)
     model = build_model(config.model)
     manifest = {"architecture": ARCHITECTURE, "model": config.model.to_dict(),
                 "source": str(workdir)}
@@ -261,14 +265,19 @@ def recorded_on_weights(record, checkpoint) -> bool:
                                              fingerprints=(record.get("weights"), current))
 
 
-def package_weights(workdir, out_dir, *, extra: dict | None = None) -> pathlib.Path:
-    """Writes the latest checkpoint of a backbone training `workdir` as a weights folder
-    (params.msgpack + manifest.json with the model config, step and `extra`) in `out_dir`."""
-    _, params, _ = _load_workdir(pathlib.Path(workdir))
+def package_weights(workdir, out_dir, *, extra: dict | None = None,
+                    step: int | None = None) -> pathlib.Path:
+    """Writes the latest checkpoint (or the kept one of `step`; InputError naming the kept steps
+    when there is none of it) of a backbone training `workdir` as a weights folder
+    (params.msgpack + manifest.json with the model config, step and `extra`) in `out_dir`.
+    Absolute paths in the manifest are written relative (weights_folder.portable)."""
+    _, params, _ = _load_workdir(pathlib.Path(workdir), step)
     saved = checkpoints.read_config(workdir)
-    return weights_folder.write(out_dir, params, {
-        "architecture": ARCHITECTURE, "model": saved.model.to_dict(), "config": saved.to_dict(),
-        **(extra or {})})
+    manifest = {"architecture": ARCHITECTURE, "model": saved.model.to_dict(),
+                "config": saved.to_dict(), **(extra or {})}
+    run_area = pathlib.Path(workdir).absolute().parent
+    return weights_folder.write(out_dir, params,
+                                weights_folder.portable(manifest, run_area=run_area))
 
 
 def _clear_caches() -> None:

@@ -60,6 +60,14 @@ def configure(parser):
     package.add_argument("--evaluation", help="JSON from `drjax backbone evaluate` to record")
     package.add_argument("--command", dest="made_by", help="the command that made the weights")
     package.add_argument("--wall-seconds", type=float, help="training wall time to record")
+    package.add_argument("--stage", help="the stage name to record (a row of the config's "
+                         "stage table, e.g. 21)")
+    package.add_argument("--stage-config", metavar="FILE.py:ARG",
+                         help="the config the stage was trained with, to record "
+                         "(e.g. configs/backbone_synthetic.py:stage=21)")
+    package.add_argument("--step", type=int, default=None, metavar="N",
+                         help="package the checkpoint of step N (one the workdir keeps) "
+                         "instead of the latest")
 
 
 def _machine() -> str:
@@ -176,30 +184,38 @@ def data_seed(config) -> int:
 
 
 def run_package(args) -> pathlib.Path:
-    from drjax import checkpoints
+    from drjax import checkpoints, lineage
     from drjax.backbones.learned import package_weights
 
     config = checkpoints.read_config(args.workdir)
+    step = getattr(args, "step", None)
+    if step is not None:
+        step = checkpoints.chosen_step(args.workdir, step)  # InputError naming the kept steps
     final = pathlib.Path(args.workdir) / "final_metrics.json"
     extra = {
+        **({"stage": str(args.stage)} if getattr(args, "stage", None) else {}),
+        **({"stage_config": args.stage_config} if getattr(args, "stage_config", None) else {}),
         "made_by": args.made_by or f"drjax train --config configs/backbone_synthetic.py "
                                    f"--workdir {args.workdir}",
-        "steps": int(config.train.steps),
+        "steps": int(config.train.steps) if step is None else step,
         "data_seed": data_seed(config),
         "data": config.data.auto_prepare.to_dict() if not config.data.dir else config.data.dir,
         "machine": _machine(),
         "train_wall_seconds": args.wall_seconds,
-        "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None,
+        # With --step, the final metrics are of a later step than the weights.
+        "train_final_metrics": (json.loads(final.read_text())
+                                if final.is_file() and step is None else None),
     }
-    extra["init_from"] = _previous_stage(config.train.init_from, args.workdir)
-    if extra["init_from"]:
-        extra["total_steps"] = extra["steps"] + int(extra["init_from"].get("total_steps") or 0)
+    previous = _previous_stage(config.train.init_from, args.workdir)
+    if previous:
+        extra["total_steps"] = extra["steps"] + int(previous.get("total_steps") or 0)
+    extra["init_from"] = lineage.flatten(previous)  # a flat list, stage 1 first
     if args.evaluation:
         evaluation = json.loads(pathlib.Path(args.evaluation).read_text())
         extra["heldout"] = {
             name: {k: v for k, v in part.items() if k != "rows"}
             for name, part in evaluation.items() if isinstance(part, dict)}
-    path = package_weights(args.workdir, args.out, extra=extra)
+    path = package_weights(args.workdir, args.out, extra=extra, step=step)
     print(f"wrote {path} (params.msgpack, manifest.json)")
     return path
 
@@ -220,24 +236,38 @@ def _previous_stage(init_from, workdir=None) -> dict | None:
     config's steps and data and, in turn, what that run started from; None for a run from
     random init. "total_steps" counts every stage back to random init."""
     from drjax import checkpoints, lineage
+    from drjax.errors import CheckpointError, InputError
     from drjax.tasks.backbone import init_manifest
 
     def weights_stage(init_from, manifest=None):
+        saved = manifest is not None  # the manifest a run saved when it started
         if manifest is None:
             manifest = init_manifest(init_from)
         if manifest is None:
             return None
-        keys = ("made_by", "steps", "total_steps", "train_wall_seconds", "data", "data_seed",
-                "heldout", "machine", "init_from")
+        keys = ("stage", "stage_config", "made_by", "steps", "total_steps",
+                "train_wall_seconds", "data", "data_seed", "heldout", "machine", "init_from")
         return {"weights": init_from, **{k: manifest[k] for k in keys if k in manifest},
-                "total_steps": manifest.get("total_steps") or manifest.get("steps")}
+                "total_steps": manifest.get("total_steps") or manifest.get("steps"),
+                # The folder's weights now are the ones recorded only when the record is read
+                # from it (not from the manifest a run saved when it started).
+                "weights_hash": manifest.get("weights_hash") or (
+                    None if saved else _fingerprint(init_from))}
 
     def workdir_stage(workdir):
         config = checkpoints.read_config(workdir)
         stage = {"workdir": workdir, "steps": int(config.train.steps),
                  "data": config.data.dir or config.data.auto_prepare.to_dict(),
-                 "data_seed": data_seed(config)}
+                 "data_seed": data_seed(config), "weights_hash": _fingerprint(workdir)}
         return stage, config.train.get("init_from")
+
+    def _fingerprint(weights) -> str | None:
+        from drjax.backbones import learned
+
+        try:
+            return learned.weights_fingerprint(None if str(weights) == "shipped" else weights)
+        except (CheckpointError, InputError):  # gone or without a checkpoint: not on record
+            return None
 
     started = lineage.started_from(workdir) if workdir else None
     return lineage.follow(init_from, weights_stage, workdir_stage, started)

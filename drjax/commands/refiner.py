@@ -15,19 +15,32 @@ def configure(parser):
     package.add_argument("--out", required=True, help="weights folder to write")
     package.add_argument("--command", dest="made_by", help="the command that made the weights")
     package.add_argument("--wall-seconds", type=float, help="training wall time to record")
+    package.add_argument("--stage", help="the stage name to record (a row of the config's "
+                         "stage table, e.g. 21)")
+    package.add_argument("--stage-config", metavar="FILE.py:ARG",
+                         help="the config the stage was trained with, to record "
+                         "(e.g. configs/backbone_synthetic.py:stage=21)")
+    package.add_argument("--step", type=int, default=None, metavar="N",
+                         help="package the checkpoint of step N (one the workdir keeps) "
+                         "instead of the latest")
 
 
 def run_package(args) -> pathlib.Path:
-    from drjax import checkpoints
+    from drjax import checkpoints, lineage
     from drjax.commands.backbone import _machine
     from drjax.data import pipeline
     from drjax.models import pretrained
 
     config = checkpoints.read_config(args.workdir)
+    step = getattr(args, "step", None)
+    if step is not None:
+        step = checkpoints.chosen_step(args.workdir, step)  # InputError naming the kept steps
     final = pathlib.Path(args.workdir) / "final_metrics.json"
     data_dir = config.data.dir or None
     info = pipeline.dataset_info(str(data_dir)) if data_dir else {}
     extra = {
+        **({"stage": str(args.stage)} if getattr(args, "stage", None) else {}),
+        **({"stage_config": args.stage_config} if getattr(args, "stage_config", None) else {}),
         "made_by": args.made_by or f"drjax train --config configs/synthetic_paper.py "
                                    f"--workdir {args.workdir}",
         "data": {key: info.get(key) for key in ("source", "num_examples", "seed", "image_shape",
@@ -35,11 +48,15 @@ def run_package(args) -> pathlib.Path:
                  if key in info} or config.data.auto_prepare.to_dict(),
         "machine": _machine(),
         "train_wall_seconds": args.wall_seconds,
-        "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None,
+        # With --step, the final metrics are of a later step than the weights.
+        "train_final_metrics": (json.loads(final.read_text())
+                                if final.is_file() and step is None else None),
     }
     if config.train.get("init_from"):
-        extra["init_from"] = _init_from_record(str(config.train.init_from), args.workdir)
-    path = pretrained.package(args.workdir, args.out, extra=extra)
+        # A flat list, stage 1 first, as the shipped manifest holds it.
+        extra["init_from"] = lineage.flatten(
+            _init_from_record(str(config.train.init_from), args.workdir))
+    path = pretrained.package(args.workdir, args.out, extra=extra, step=step)
     print(f"wrote {path} (params.msgpack, manifest.json)")
     return path
 
@@ -49,24 +66,46 @@ def _init_from_record(init_from: str, workdir=None) -> dict:
     that made shipped weights stay on record; the one the run in `workdir` saved when it
     started, where it saved one), or a training workdir's config and scores and,
     in turn, what that run started from. "total_steps" counts every stage."""
-    from drjax import checkpoints, lineage
+    from drjax import checkpoints, lineage, weights_folder
+    from drjax.errors import CheckpointError
+    from drjax.models import pretrained
     from drjax.tasks.refiner import init_manifest
 
     def weights_stage(init_from, manifest=None):
+        saved = manifest is not None  # the manifest a run saved when it started
         if manifest is None:
             manifest = init_manifest(init_from)
         if manifest is None:
             return None
+        folder = None if saved else pretrained.resolve(init_from)
         return {"from": init_from, **manifest,
-                "total_steps": manifest.get("total_steps") or manifest.get("steps")}
+                "total_steps": manifest.get("total_steps") or manifest.get("steps"),
+                # The folder's weights now are the ones recorded only when the record is read
+                # from it (not from the manifest a run saved when it started).
+                "weights_hash": manifest.get("weights_hash") or (
+                    _fingerprint(folder / weights_folder.PARAMS_NAME) if folder else None)}
 
     def workdir_stage(workdir):
         final = pathlib.Path(workdir) / "final_metrics.json"
         saved = checkpoints.read_config(workdir)
+        try:
+            weights_hash = weights_folder.fingerprint(checkpoints.restore_params(workdir)[0])
+        except CheckpointError:  # no checkpoint left: not on record
+            weights_hash = None
         stage = {"from": workdir, "config": saved.to_dict(),
                  "steps": checkpoints.latest_step(workdir), "planned_steps": int(saved.train.steps),
-                 "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None}
+                 "train_final_metrics": json.loads(final.read_text()) if final.is_file() else None,
+                 "weights_hash": weights_hash}
         return stage, saved.train.get("init_from")
+
+    def _fingerprint(params_file: pathlib.Path) -> str | None:
+        from flax import serialization
+
+        try:
+            return weights_folder.fingerprint(serialization.msgpack_restore(
+                params_file.read_bytes()))
+        except Exception:  # unreadable or damaged: not on record (loading reports it)
+            return None
 
     started = lineage.started_from(workdir) if workdir else None
     return lineage.follow(init_from, weights_stage, workdir_stage, started)

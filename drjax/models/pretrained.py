@@ -16,7 +16,7 @@ import pathlib
 import jax
 import numpy as np
 
-from drjax import checkpoints, configuration, train_metrics, weights_folder
+from drjax import checkpoints, configuration, lineage, train_metrics, weights_folder
 from drjax.errors import CheckpointError
 from drjax.models import build_model, model_defaults
 
@@ -74,24 +74,29 @@ def load_for_inference(folder):
 
 def package(workdir, out_dir, *, extra: dict | None = None, step: int | None = None
             ) -> pathlib.Path:
-    """Writes the latest checkpoint (or the kept one of `step`) of a refiner training `workdir`
-    as a weights folder, with
+    """Writes the latest checkpoint (or the kept one of `step`; InputError naming the kept
+    steps when there is none of it) of a refiner training `workdir` as a weights folder, with
     its config, the backbone it was trained on (backbone.json) and `extra` in the manifest
-    (with extra["init_from"], the stage it was fine-tuned from, also total_steps)."""
+    (with extra["init_from"], the stages it was fine-tuned from, nested or a flat list, also
+    total_steps). Absolute paths in the manifest's provenance are written relative
+    (weights_folder.portable); the backbone record keeps its path, which `drjax infer` loads."""
     saved = checkpoints.read_config(workdir)
     if configuration.task_name(saved) != "refiner":
         raise CheckpointError(f"{workdir}: holds a checkpoint of task "
                               f"{configuration.task_name(saved)!r}, not a refiner")
+    step = checkpoints.chosen_step(workdir, step)
     params, _ = checkpoints.restore_params(workdir, step=step)
-    step = checkpoints.latest_step(workdir) if step is None else int(step)
     manifest = {
         "architecture": ARCHITECTURE, "model": saved.model.to_dict(), "config": saved.to_dict(),
         "backbone": checkpoints.read_backbone_record(workdir), "steps": step,
         "planned_steps": int(saved.train.steps), **(extra or {})}
-    parent = manifest.get("init_from")
-    if isinstance(parent, dict) and parent.get("total_steps") is not None:
-        manifest["total_steps"] = step + int(parent["total_steps"])  # every stage's steps
-    return weights_folder.write(out_dir, params, manifest)
+    previous = lineage.previous_total_steps(manifest.get("init_from"))
+    if previous is not None:
+        manifest["total_steps"] = step + previous  # every stage's steps
+    run_area = pathlib.Path(workdir).absolute().parent
+    backbone = manifest.pop("backbone")  # kept as recorded: `drjax infer` loads it from there
+    return weights_folder.write(out_dir, params, {
+        "backbone": backbone, **weights_folder.portable(manifest, run_area=run_area)})
 
 
 def training_steps(manifest) -> int:
