@@ -265,7 +265,64 @@ def targets_markdown(heldout: Mapping, bench: Mapping | None = None, *,
         lines += pixel_regions.markdown_lines(
             synthetic["by_region"], (("learned", "learned"), (reference, reference)))
     lines += _spread_lines(synthetic)
+    lines += real_scene_lines(heldout, reference)
     return "\n".join(lines) + "\n"
+
+
+# On real scenes the learned backbone must do at least as well as SGBM on average and never
+# much worse on one scene: mean EPE and mean D1-3px at most SGBM's, each scene's EPE at most
+# REAL_SCENE_WORST_RATIO x SGBM's.
+REAL_SCENE_WORST_RATIO = 1.5
+
+
+def real_scene_verdict(part: Mapping, reference: str = "sgbm") -> dict:
+    """One real-scene part of `drjax backbone evaluate`'s JSON ("middlebury", "middlebury_x2",
+    ...: means under "learned" / `reference` and one row per scene) against the real-scene
+    targets: {"epe", "d1_3px", "worst_ratio"} each {"value", "goal", "met"}, and "met" (all)."""
+    learned, ref = part["learned"], part[reference]
+    ratios = [row["learned"]["epe"] / row[reference]["epe"] for row in part["rows"]
+              if row[reference]["epe"] > 0]
+    worst = max(ratios) if ratios else float("nan")
+    verdict = {metric: {"value": learned[metric], "goal": ref[metric],
+                        "met": bool(learned[metric] <= ref[metric])}
+               for metric in ("epe", "d1_3px")}
+    verdict["worst_ratio"] = {"value": worst, "goal": REAL_SCENE_WORST_RATIO,
+                              "met": bool(worst <= REAL_SCENE_WORST_RATIO)}
+    verdict["met"] = all(v["met"] for v in verdict.values())
+    return verdict
+
+
+def real_scene_lines(heldout: Mapping, reference: str = "sgbm") -> list[str]:
+    """The real-scene targets table and one row per scene, for every "middlebury*" part of
+    `heldout` (none: no lines)."""
+    parts = sorted(k for k in heldout if k.startswith("middlebury") and "rows" in heldout[k])
+    if not parts:
+        return []
+    name = reference.upper()
+    lines = ["", f"Real scenes, zero-shot (Middlebury 2001/2003; xK: enlarged K times, the "
+             f"disparities with them); {name} in the same run; targets: mean EPE and mean "
+             f"D1-3px at most {name}'s, no scene's EPE above {REAL_SCENE_WORST_RATIO:g} x "
+             f"{name}'s.", "",
+             f"| scenes | EPE learned / {name} | D1-3px learned / {name} | worst scene EPE / "
+             f"{name}'s | met |", "|---|---|---|---|---|"]
+    for key in parts:
+        v = real_scene_verdict(heldout[key], reference)
+        label = "x1" if key == "middlebury" else key.removeprefix("middlebury_")
+        lines.append(f"| {label} | {v['epe']['value']:.3f} / {v['epe']['goal']:.3f} px | "
+                     f"{100 * v['d1_3px']['value']:.2f} / {100 * v['d1_3px']['goal']:.2f} % | "
+                     f"{v['worst_ratio']['value']:.2f} | {'yes' if v['met'] else 'no'} |")
+    lines += ["", f"| scene | " + " | ".join(
+        f"EPE {('x1' if k == 'middlebury' else k.removeprefix('middlebury_'))} learned / {name}"
+        for k in parts) + " |", "|---|" + "---|" * len(parts)]
+    scenes = [row["id"] for row in heldout[parts[0]]["rows"]]
+    for scene in scenes:
+        cells = []
+        for key in parts:
+            row = next((r for r in heldout[key]["rows"] if r["id"] == scene), None)
+            cells.append("-" if row is None else
+                         f"{row['learned']['epe']:.2f} / {row[reference]['epe']:.2f}")
+        lines.append(f"| {scene} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def published_section(text: str) -> str | None:

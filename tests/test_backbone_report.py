@@ -46,6 +46,35 @@ def test_targets_table_compares_with_a_share_of_sgbm():
     assert "pair |" not in report.targets_markdown(heldout(1.0, 0.05))
 
 
+def _scene(name, learned_epe, sgbm_epe, learned_d1=0.05, sgbm_d1=0.05):
+    return {"id": name, "learned": {"epe": learned_epe, "d1_3px": learned_d1},
+            "sgbm": {"epe": sgbm_epe, "d1_3px": sgbm_d1}}
+
+
+def _real(rows):
+    mean = {b: {m: sum(r[b][m] for r in rows) / len(rows) for m in ("epe", "d1_3px")}
+            for b in ("learned", "sgbm")}
+    return {"rows": rows, **mean}
+
+
+def test_real_scene_targets_need_the_means_and_every_scene():
+    fine = _real([_scene("cones", 1.0, 1.2), _scene("venus", 0.4, 0.35)])
+    assert report.real_scene_verdict(fine)["met"]
+    # Better on average, but one scene 1.6x SGBM's EPE: not met.
+    one_bad = _real([_scene("cones", 0.5, 2.0), _scene("venus", 0.8, 0.5)])
+    verdict = report.real_scene_verdict(one_bad)
+    assert verdict["epe"]["met"] and not verdict["worst_ratio"]["met"] and not verdict["met"]
+    assert verdict["worst_ratio"]["value"] == pytest.approx(1.6)
+    worse_d1 = _real([_scene("cones", 1.0, 1.2, learned_d1=0.06)])
+    assert not report.real_scene_verdict(worse_d1)["met"]
+    text = report.targets_markdown({**heldout(1.0, 0.05), "middlebury": fine,
+                                    "middlebury_x2": one_bad})
+    assert "| x1 | 0.700 / 0.775 px | 5.00 / 5.00 % | 1.14 | yes |" in text
+    assert "| x2 | 0.650 / 1.250 px | 5.00 / 5.00 % | 1.60 | no |" in text
+    assert "| cones | 1.00 / 1.20 | 0.50 / 2.00 |" in text
+    assert "Real scenes" not in report.targets_markdown(heldout(1.0, 0.05))
+
+
 def test_replace_section_appends_once_then_replaces():
     page = "# Results\n\nsome text\n"
     first = report.replace_section(page, "table one\n")

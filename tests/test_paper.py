@@ -104,12 +104,33 @@ def test_the_naive_additive_residual_is_metres_not_rescaled_per_image():
     (["--arms", "M,B"], "--arms: no arm named 'B'; choose from M, A, A_s, O, O+M"),
     (["--quick", "--publish", "docs"], "smoke run of the pipeline, not results; it does not"),
     (["--training-seeds", "0"], "--training-seeds must be >= 1"),
+    (["--runs", "M:2"], "--runs: 'M:2' is not ARM:SEED; choose ARM from M, A, A_s, O, O+M and "
+     "SEED from 0 to 1"),
+    (["--runs", "B:0,A:1"], "--runs: 'B:0' is not ARM:SEED"),
+    (["--runs", "M:0", "--arms", "M"], "--runs and --arms both choose what trains"),
 ])
 def test_bad_input_is_one_clear_error_listing_the_choices(tmp_path, capsys, argv, message):
     code = cli.main(["experiment", "paper", "--out", str(tmp_path / "out"), *argv])
     err = capsys.readouterr().err
     assert code == 2 and message in err and err.startswith("drjax experiment: error:")
     assert not (tmp_path / "out" / "runs").exists()  # refused before any work
+
+
+def test_parse_runs_keeps_the_grid_order():
+    assert paper.parse_runs("O+M:1, M:0,A:1", 2) == (("M", 0), ("A", 1), ("O+M", 1))
+    assert paper.parse_runs("budget", 2) == () and paper.parse_runs(None, 2) is None
+    # O+M:1 trains on O:1's disparities: asking for it trains (and records) O:1 too.
+    setup = paper.Paper(out="unused", runs=paper.parse_runs("O+M:1,A:0", 2))
+    assert setup.selected() == {("A", 0), ("O+M", 1), ("O", 1)}
+
+
+def test_records_name_no_machine_path_and_keep_the_rows():
+    rows_ = rows([1.0, 2.5])
+    assert paper.expand_rows(paper.compact_rows(rows_)) == rows_
+    elsewhere = "/" + "/".join(("elsewhere", "me", "w"))  # built from parts: no path in a file
+    text = paper._portable({"command": "drjax experiment paper --out /tmp/x/out --arms M",
+                            "n": [1.5, elsewhere]})
+    assert text == {"command": "drjax experiment paper --out out --arms M", "n": [1.5, "w"]}
 
 
 def test_parse_arms_keeps_the_arm_order_and_the_budget_takes_auto():
@@ -209,6 +230,107 @@ def test_a_rerun_with_another_budget_is_refused_naming_the_run(quick, capsys):
     err = capsys.readouterr().err
     assert "holds a run made with another recipe" in err and "steps:" in err
     assert "A" in err and "seed0" in err
+
+
+@pytest.fixture(scope="module")
+def recorded(quick):
+    """The quick run's finished runs recorded (--records) from its --out, without training."""
+    records = quick["root"] / "records"
+    assert cli.main([*quick["argv"], "--records", str(records)]) == 0
+    return {"records": records,
+            "report": json.loads((quick["out"] / "paper_comparisons.json").read_text())}
+
+
+def no_training(monkeypatch):
+    from drjax.experiments import _common
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("trained although the run is recorded")
+
+    monkeypatch.setattr(_common, "train", refuse)
+
+
+def fresh(quick, records, out, *more):
+    argv = [*quick["argv"], "--records", str(records), *more]
+    argv[argv.index("--out") + 1] = str(out)
+    return argv
+
+
+@pytest.mark.slow
+def test_a_finished_run_leaves_a_small_portable_record(quick, recorded):
+    records = recorded["records"]
+    for arm in ("M", "A", "A_s", "O", "O_plus_M"):
+        for seed in (0, 1):
+            folder = records / arm / f"seed{seed}"
+            run = json.loads((folder / "run.json").read_text())
+            assert run["steps"] >= 1 and run["wall_seconds"] > 0 and run["machine"]
+            assert run["recipe_hash"] and run["backbone_weights"] and run["quick"]
+            table = json.loads((folder / "sealed.json").read_text())["table"]
+            assert len(table["ids"]) == paper.QUICK.sealed_pairs
+    for name in ("budget/curve.json", "backbone/sealed.json", "O/learning_rate.json",
+                 "M/figures.json"):
+        assert (records / name).is_file()
+    for path in records.rglob("*"):
+        if path.is_file():
+            assert path.stat().st_size < 300_000, path
+            assert str(quick["root"]) not in path.read_text(), path  # no machine's path
+    # The tables now come from the records (scores to 7 digits): the same numbers.
+    def floats(report):
+        return [v for v in numbers(report) if isinstance(v, float)]
+
+    assert floats(recorded["report"]) == pytest.approx(floats(quick["report"]), rel=1e-5,
+                                                     abs=1e-5)
+
+
+@pytest.mark.slow
+def test_a_fresh_out_with_the_same_records_skips_every_recorded_run(quick, recorded,
+                                                                    tmp_path, monkeypatch):
+    no_training(monkeypatch)
+    out = tmp_path / "new-session"
+    assert cli.main(fresh(quick, recorded["records"], out, "--runs", "M:1,O+M:0")) == 0
+    report = json.loads((out / "paper_comparisons.json").read_text())
+    assert report == recorded["report"] and "not_run_yet" not in report
+    assert not (out / "runs" / "M").exists() and not (out / "data").exists()
+    assert "Fig. 2" in (out / "PAPER.md").read_text()
+
+
+@pytest.mark.slow
+def test_a_record_of_other_backbone_weights_is_refused_naming_it(quick, recorded, tmp_path,
+                                                                 capsys):
+    import shutil
+
+    records = tmp_path / "records"
+    shutil.copytree(recorded["records"], records)
+    path = records / "A" / "seed1" / "recipe.json"
+    recipe = json.loads(path.read_text())
+    weights, recipe["backbone_weights"] = recipe["backbone_weights"], "0000"
+    path.write_text(json.dumps(recipe))
+    assert cli.main(fresh(quick, records, tmp_path / "out", "--runs", "M:0")) == 2
+    err = capsys.readouterr().err
+    assert "holds a record made with another recipe" in err
+    assert f"backbone_weights: '0000' there, '{weights}' now" in err
+    assert str(records / "A" / "seed1") in err
+
+
+@pytest.mark.slow
+def test_an_unfinished_grid_says_not_run_yet(quick, recorded, tmp_path, monkeypatch):
+    import shutil
+
+    records = tmp_path / "records"
+    shutil.copytree(recorded["records"], records)
+    shutil.rmtree(records / "A" / "seed1")
+    shutil.rmtree(records / "O_plus_M")
+    no_training(monkeypatch)
+    out = tmp_path / "out"
+    assert cli.main(fresh(quick, records, out, "--runs", "M:0")) == 0
+    report = json.loads((out / "paper_comparisons.json").read_text())
+    assert report["not_run_yet"] == {"runs": {"A": [1], "O+M": [0, 1]},
+                                     "comparisons": ["O+M vs O"]}
+    assert report["arms"]["A"]["training_seeds"] == [0] and "O+M" not in report["arms"]
+    text = (out / "PAPER.md").read_text()
+    assert "| O+M (not run yet: seeds 0, 1) |" in text and "seed 1 not run yet" in text
+    assert "| O+M vs O: " in text and "| not run yet | | not run yet |" in text
+    assert "**The grid is not finished**" in text
 
 
 def test_regenerated_results_pages_keep_the_paper_section_and_the_seeds(tmp_path):

@@ -106,6 +106,13 @@ def _paper_options(parser):
                         help="optimizer steps of every arm, or auto: from M's validation curve")
     parser.add_argument("--training-seeds", type=int, default=2, metavar="K",
                         help="training seeds per arm (default 2)")
+    parser.add_argument("--runs", metavar="ARM:SEED,...", default=None,
+                        help="train only these runs of the grid, e.g. M:0,A:1 (SEED: 0 to K-1; "
+                        "'budget': only the auto budget's curve); recorded runs are skipped, "
+                        "the tables still cover the whole grid (not --arms)")
+    parser.add_argument("--records", metavar="DIR", default=None,
+                        help="the committed records of finished runs (default with --publish: "
+                        "DOCS_DIR/paper_runs): runs recorded there are reused, not retrained")
     parser.add_argument("--backbone-checkpoint", default=None,
                         help="learned-backbone weights folder or workdir (default: shipped)")
     parser.add_argument("--height", type=int, help="scene height, px (default 192; quick 64)")
@@ -114,16 +121,25 @@ def _paper_options(parser):
 
 
 def run_paper(args, overrides) -> int:
+    import pathlib
     import sys
 
     from drjax.experiments import paper, results
 
+    from drjax.errors import ConfigError
+
+    if args.runs is not None and args.arms is not None:
+        raise ConfigError("--runs and --arms both choose what trains; give one of them")
+    records = args.records
+    if records is None and args.publish and not args.quick:
+        records = str(pathlib.Path(args.publish) / paper.RECORDS_NAME)
     setup = paper.Paper(
         out=args.out, quick=args.quick, arms=paper.parse_arms(args.arms),
         budget=paper.parse_budget(args.budget), training_seeds=args.training_seeds,
         backbone_checkpoint=args.backbone_checkpoint, overrides=overrides, height=args.height,
         width=args.width, max_depth=args.max_depth,
-        command="drjax " + results.shown_command(sys.argv[1:]))
+        command="drjax " + results.shown_command(sys.argv[1:]),
+        runs=paper.parse_runs(args.runs, max(1, args.training_seeds)), records=records)
     paper.run_paper(setup, publish=args.publish)
     print(setup.out / "PAPER.md")
     if args.quick:

@@ -20,6 +20,15 @@ train/ the workdir, sealed.json its per-image scores), budget/ (the curve), pape
 crosscal/,
 PAPER.md and paper_comparisons.json. Every step is skipped when its output exists, so rerunning
 the same command resumes; a run folder made with another recipe is refused, naming the change.
+
+Records (RECORDS, by default DOCS/paper_runs with --publish, or --records DIR): the small,
+portable, committed result of every finished run, so that the grid can be spread over sessions
+that keep nothing but the git repository: budget/ (curve.json, recipe.json, run.json),
+backbone/ (the backbone alone on the sealed set), <arm>/seed<k>/ (recipe.json, run.json,
+sealed.json: its per-image sealed scores as columns), O/learning_rate.json, M/figures.json.
+A run whose record exists is skipped (a record of another recipe or backbone is refused, naming
+the difference); `--runs M:0,A:1` trains only those runs; the tables cover the whole grid, a
+missing (arm, seed) stated as "not run yet".
 """
 
 from __future__ import annotations
@@ -45,6 +54,7 @@ REFINER_CONFIG = "synthetic_paper"
 RECIPE_OVERRIDES = ("train.warmup_steps=100", "train.log_every=50", "train.checkpoint_every=250")
 ONE_STEP_LEARNING_RATES = (3e-5, 1e-4, 3e-4)
 OTHER_CAMERA = {"focal": 1000.0, "baseline": 0.25}
+RECORDS_NAME = "paper_runs"  # DOCS/paper_runs: the committed records (--publish's default)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,6 +94,30 @@ def parse_arms(text: str | None) -> tuple[str, ...]:
         raise ConfigError(f"--arms: no arm named {', '.join(map(repr, unknown)) or repr(text)}; "
                           f"choose from {', '.join(ARMS)}")
     return tuple(arm for arm in ARMS if arm in asked)
+
+
+def parse_runs(text: str | None, training_seeds: int) -> tuple[tuple[str, int], ...] | None:
+    """"M:0,A:1" as (arm, training seed index) pairs in grid order ("budget" alone: only the
+    budget curve); ConfigError listing the choices for anything else. None: not given."""
+    if text is None:
+        return None
+    runs, bad = set(), []
+    for item in (part.strip() for part in text.split(",")):
+        if not item or item == "budget":
+            continue
+        arm, sep, index = item.rpartition(":")
+        if not sep or arm not in ARMS or not index.isdigit() or \
+                not 0 <= int(index) < training_seeds:
+            bad.append(item)
+        else:
+            runs.add((arm, int(index)))
+    if bad or (not runs and "budget" not in text):
+        raise ConfigError(
+            f"--runs: {', '.join(map(repr, bad)) or repr(text)} is not ARM:SEED; choose ARM from "
+            f"{', '.join(ARMS)} and SEED from 0 to {training_seeds - 1} (--training-seeds "
+            f"{training_seeds}), e.g. --runs M:0,A:1 (or budget)")
+    return tuple((arm, seed) for arm in ARMS for seed in range(training_seeds)
+                 if (arm, seed) in runs)
 
 
 def parse_budget(text: str | int | None) -> int | str:
@@ -132,9 +166,12 @@ class Paper:
     max_depth: float = 100.0
     command: str = "drjax experiment paper"
     progress: bool = True
+    runs: Sequence[tuple[str, int]] | None = None
+    records: pathlib.Path | None = None
 
     def __post_init__(self):
         self.out = pathlib.Path(self.out)
+        self.records = None if self.records is None else pathlib.Path(self.records)
         if self.training_seeds < 1:
             raise ConfigError(f"--training-seeds must be >= 1, got {self.training_seeds}")
         base = QUICK if self.quick else FULL
@@ -221,6 +258,67 @@ class Paper:
     def run_dir(self, arm: str, seed: int) -> pathlib.Path:
         return self.out / "runs" / arm.replace("+", "_plus_") / f"seed{seed}"
 
+    def record_dir(self, arm: str, seed: int) -> pathlib.Path | None:
+        if self.records is None:
+            return None
+        return self.records / arm.replace("+", "_plus_") / f"seed{seed}"
+
+    def grid(self) -> list[tuple[str, int]]:
+        return [(arm, seed) for arm in ARMS for seed in range(self.training_seeds)]
+
+    def selected(self) -> set[tuple[str, int]]:
+        """The runs this invocation trains when they are not recorded yet (O+M:k trains on O:k's
+        disparities, so it brings O:k along)."""
+        if self.runs is not None:
+            runs = set(self.runs)
+        else:
+            runs = {(arm, seed) for arm in self.arms for seed in range(self.training_seeds)}
+        return runs | {("O", seed) for arm, seed in runs if arm == "O+M"}
+
+    def sealed_key(self) -> dict[str, Any]:
+        return {"seed": seeds.SEALED_TEST_SEEDS[0], "pairs": self.sizes.sealed_pairs,
+                "max_depth": float(self.max_depth)}
+
+    def arm_recipe(self, arm: str, seed: int, steps: int) -> dict[str, Any] | None:
+        """The recipe run (arm, seed) trains with, computed without training or preparing data
+        (None for O and O+M while O's learning rate is not chosen yet)."""
+        if arm in ("M", "A", "A_s"):
+            config = self.refiner_config(REFINER_MODES[arm], seed=seed, steps=steps, data_dir="")
+            return _plain(self.recipe(config, arm=arm, seed=seed))
+        choice = self.known_rate(steps)
+        if choice is None:
+            return None
+        rate = float(choice["chosen"])
+        one_step = _plain(self.recipe(self.one_step_config(seed, steps, rate, data_dir=""),
+                                      arm="O", seed=seed, learning_rate=rate))
+        if arm == "O":
+            return one_step
+        config = self.refiner_config(REFINER_MODES[arm], seed=seed, steps=steps, data_dir="")
+        return _plain(self.recipe(config, arm=arm, seed=seed, one_step=one_step))
+
+    def rate_key(self, steps: int) -> dict[str, Any]:
+        return {"steps": int(steps), "backbone_weights": self.weights(),
+                "candidates": list(self.sizes.learning_rates)}
+
+    def known_rate(self, steps: int) -> dict[str, Any] | None:
+        """O's learning-rate choice for `steps` from OUT or the records (None: not chosen); a
+        recorded choice of another budget or backbone is refused, naming the difference."""
+        wanted = self.rate_key(steps)
+        paths = [self.out / "runs" / "O" / "learning_rate.json"]
+        if self.records is not None:
+            paths.insert(0, self.records / "O" / "learning_rate.json")
+        for path in paths:
+            if path.is_file():
+                choice = json.loads(path.read_text())
+                changed = recipe_difference({k: choice.get(k) for k in wanted}, wanted)
+                if not changed:
+                    return choice
+                if self.records is not None and path == self.records / "O" / "learning_rate.json":
+                    raise InputError("holds O's learning-rate choice made with another recipe ("
+                                     + "; ".join(changed) + "); use another --records folder "
+                                     "or delete this record", path)
+        return None
+
     def budget_steps(self) -> tuple[int, dict[str, Any] | None]:
         """(the step budget, the validation curve it came from or None for a given budget)."""
         if self.budget != "auto":
@@ -230,16 +328,26 @@ class Paper:
         path = self.out / "budget" / "curve.json"
         longest, points = self.sizes.max_budget, self.sizes.curve_points
         every = max(1, longest // points)
-        config = self.refiner_config(
-            REFINER_MODES["M"], seed=0, steps=longest, data_dir=self.training_data(),
-            extra=[f"train.checkpoint_every={every}",
-                   f"train.keep_checkpoints={longest // every + 1}"])
-        recipe = self.recipe(config, arm="M (budget curve)", seed=0,
-                             validation_seed=seeds.BUDGET_VALIDATION_SEED)
+        extra = [f"train.checkpoint_every={every}",
+                 f"train.keep_checkpoints={longest // every + 1}"]
+        recipe = _plain(self.recipe(
+            self.refiner_config(REFINER_MODES["M"], seed=0, steps=longest, data_dir="",
+                                extra=extra),
+            arm="M (budget curve)", seed=0, validation_seed=seeds.BUDGET_VALIDATION_SEED))
+        record = None if self.records is None else self.records / "budget"
+        if record is not None and read_record(record, recipe) is not None:
+            curve = json.loads((record / "curve.json").read_text())
+            return int(curve["budget"]), curve
+        config = self.refiner_config(REFINER_MODES["M"], seed=0, steps=longest,
+                                     data_dir=self.training_data(), extra=extra)
         run_dir = self.out / "budget"
         workdir = self.train(run_dir, config, recipe)
         if path.is_file():
-            return int(json.loads(path.read_text())["budget"]), json.loads(path.read_text())
+            curve = json.loads(path.read_text())
+            if record is not None:
+                write_record(record, recipe=recipe, run_dir=run_dir, paper=self,
+                             files={"curve.json": curve})
+            return int(curve["budget"]), curve
         from drjax import checkpoints, loading
         from drjax.data import pipeline
 
@@ -256,6 +364,9 @@ class Paper:
         curve["validation"] = {"seed": seeds.BUDGET_VALIDATION_SEED,
                                "pairs": self.sizes.validation_pairs}
         evaluate.write_json(path, curve)
+        if record is not None:
+            write_record(record, recipe=recipe, run_dir=run_dir, paper=self,
+                         files={"curve.json": curve})
         return int(curve["budget"]), curve
 
     def refiner_arm(self, arm: str, seed: int, steps: int) -> tuple[pathlib.Path, str]:
@@ -275,7 +386,8 @@ class Paper:
         return self.train(run_dir, config, self.recipe(config, arm=arm, seed=seed, **extra)), \
             sealed
 
-    def one_step_config(self, seed: int, steps: int, learning_rate: float):
+    def one_step_config(self, seed: int, steps: int, learning_rate: float,
+                        data_dir: str | None = None):
         from drjax.experiments import embedded, onestep
 
         setup = embedded.Setup(out=self.out, config=REFINER_CONFIG,
@@ -285,7 +397,8 @@ class Paper:
         batch = _common.load_config(REFINER_CONFIG, [*RECIPE_OVERRIDES, *self.sizes.overrides,
                                                      *self.overrides])
         return onestep.finetune_config(
-            setup, self.training_data(), steps=steps, learning_rate=learning_rate,
+            setup, self.training_data() if data_dir is None else data_dir, steps=steps,
+            learning_rate=learning_rate,
             overrides=[f"train.batch_size={int(batch.train.batch_size)}",
                        f"train.checkpoint_every={min(250, steps)}"])
 
@@ -294,11 +407,10 @@ class Paper:
         the lowest backbone depth error on validation scenes wins
         (OUT/runs/O/learning_rate.json)."""
         path = self.out / "runs" / "O" / "learning_rate.json"
-        if path.is_file():
-            choice = json.loads(path.read_text())
-            if (choice["steps"], choice["backbone_weights"], choice["candidates"]) == (
-                    steps, self.weights(), list(self.sizes.learning_rates)):
-                return float(choice["chosen"]), choice
+        known = self.known_rate(steps)
+        if known is not None:
+            self._record_rate(known)
+            return float(known["chosen"]), known
         scores = {}
         for rate in self.sizes.learning_rates:
             workdir = self.one_step_run(0, steps, rate, f"O_lr{rate:g}")
@@ -313,7 +425,13 @@ class Paper:
                                  "pairs": self.sizes.validation_pairs},
                   "metrics": scores}
         evaluate.write_json(path, choice)
+        self._record_rate(choice)
         return chosen, choice
+
+    def _record_rate(self, choice: dict[str, Any]) -> None:
+        if self.records is not None and not (self.records / "O" / "learning_rate.json"
+                                             ).is_file():
+            evaluate.write_json(self.records / "O" / "learning_rate.json", _portable(choice))
 
     def one_step_run(self, seed: int, steps: int, rate: float, name: str) -> pathlib.Path:
         config = self.one_step_config(seed, steps, rate)
@@ -382,29 +500,156 @@ def _wall_seconds(run_dir: pathlib.Path) -> float:
     return float(json.loads(path.read_text())["wall_seconds"]) if path.is_file() else 0.0
 
 
-def run_arms(paper: Paper, steps: int) -> tuple[dict[str, Any], dict[str, Any] | None]:
-    """Trains (or reuses) every arm's training seeds and scores them on the sealed set:
-    ({arm: {"rows", "training_seeds", "steps", "wall_seconds", "workdirs"}}, O's rate choice)."""
-    arms, choice = {}, None
-    for arm in paper.arms:
-        rows, walls, workdirs = [], [], []
-        for seed in range(paper.training_seeds):
-            if arm == "O":
-                workdir = paper.one_step(seed, steps)
-                data, refiner = paper.sealed(str(workdir), tag=f"-O-seed{seed}"), None
-            else:
-                workdir, data = paper.refiner_arm(arm, seed, steps)
-                refiner = workdir
-            rows.append(sealed_scores(workdir.parent, data, workdir=refiner,
-                                      max_depth=paper.max_depth, progress=paper.progress))
-            walls.append(_wall_seconds(workdir.parent))
-            workdirs.append(str(workdir))
-        if arm == "O":
-            choice = paper.learning_rate(steps)[1]
-        arms[arm] = {"rows": rows, "training_seeds": list(range(paper.training_seeds)),
-                     "steps": steps, "wall_seconds": sum(walls) / len(walls),
-                     "workdirs": workdirs}
-    return arms, choice
+# --- records: the committed, portable result of each finished run ------------------------------
+
+def _plain(tree):
+    """`tree` as JSON reads it back (tuples as lists), so that recipes compare equal."""
+    return json.loads(json.dumps(tree, default=str))
+
+
+def _portable(tree):
+    """`tree` (JSON) naming no machine's paths (drjax.experiments.paper records): each absolute
+    path relative to the current folder when inside it, else its last name."""
+    from drjax import weights_folder
+
+    return weights_folder.portable(tree)
+
+
+def compact_rows(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per-image rows as {"ids": [...], "columns": {name: [...]}} (floats to 7 digits)."""
+    names = list(rows[0]) if rows else []
+
+    def value(v):
+        return float(f"{v:.7g}") if isinstance(v, float) else v
+
+    return {"ids": [row["id"] for row in rows],
+            "columns": {name: [value(row[name]) for row in rows] for name in names
+                        if name != "id"}}
+
+
+def expand_rows(table: dict[str, Any]) -> list[dict[str, Any]]:
+    columns = table["columns"]
+    return [{"id": image, **{name: values[i] for name, values in columns.items()}}
+            for i, image in enumerate(table["ids"])]
+
+
+def _columns_json(key: dict[str, Any], table: dict[str, Any]) -> str:
+    """sealed.json, one line per column (600 images: about 80 KB, diffs stay readable)."""
+    lines = [f'  "{name}": {json.dumps(values, separators=(",", ":"))}'
+             for name, values in table["columns"].items()]
+    return ('{"key": ' + json.dumps(key) + ',\n "table": {"ids": '
+            + json.dumps(table["ids"], separators=(",", ":")) + ',\n "columns": {\n'
+            + ",\n".join(lines) + "}}}\n")
+
+
+def recipe_hash(recipe: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(_plain(recipe), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def read_record(folder: pathlib.Path, recipe: dict[str, Any]) -> dict[str, Any] | None:
+    """The record in `folder` ({"recipe", "run", "rows" when it has sealed scores}), None when
+    there is none (or it is unfinished); InputError naming the difference for a record of
+    another recipe or backbone weights."""
+    folder = pathlib.Path(folder)
+    if not (folder / "recipe.json").is_file() or not (folder / "run.json").is_file():
+        return None
+    recorded = json.loads((folder / "recipe.json").read_text())
+    changed = recipe_difference(recorded, _plain(recipe))
+    if changed:
+        raise InputError("holds a record made with another recipe (" + "; ".join(changed)
+                         + "); it is not mixed into these tables: use another --records folder "
+                         "or delete this record", folder)
+    record = {"recipe": recorded, "run": json.loads((folder / "run.json").read_text())}
+    if (folder / "sealed.json").is_file():
+        record["rows"] = expand_rows(json.loads((folder / "sealed.json").read_text())["table"])
+    return record
+
+
+def write_record(folder: pathlib.Path, *, recipe: dict[str, Any], run_dir: pathlib.Path | None,
+                 paper: Paper, rows=None, files: dict[str, Any] | None = None) -> None:
+    """Writes a finished run's record into `folder` (run.json last: a record without it is
+    unfinished): its recipe, its time and machine from run_dir/run.json, `rows` compacted."""
+    folder = pathlib.Path(folder)
+    recipe = _plain(recipe)
+    for name, content in (files or {}).items():
+        evaluate.write_json(folder / name, _portable(content))
+    if rows is not None:
+        evaluate.write_text_atomic(folder / "sealed.json",
+                                   _columns_json(paper.sealed_key(), compact_rows(rows)))
+    evaluate.write_json(folder / "recipe.json", recipe)
+    source = {}
+    if run_dir is not None and (pathlib.Path(run_dir) / "run.json").is_file():
+        source = json.loads((pathlib.Path(run_dir) / "run.json").read_text())
+    sessions = source.get("sessions", [])
+    from drjax.experiments.results import hardware
+
+    run = {"arm": recipe.get("arm"), "training_seed": recipe.get("training_seed"),
+           "steps": recipe.get("steps"), "wall_seconds": float(source.get("wall_seconds", 0.0)),
+           "machine": sessions[-1]["machine"] if sessions else hardware(),
+           "command": source.get("command", paper.command), "recipe_hash": recipe_hash(recipe),
+           "backbone_weights": recipe.get("backbone_weights"), "quick": paper.quick,
+           "sessions": sessions}
+    evaluate.write_json(folder / "run.json", _portable(run))
+
+
+def collect_run(paper: Paper, arm: str, seed: int, steps: int) -> dict[str, Any] | None:
+    """(arm, seed)'s {"rows", "wall_seconds", "workdir" (None when only recorded), "machine"}:
+    its record, else the run finished under OUT or (when selected) trained now, recorded;
+    None: not run yet."""
+    recipe = paper.arm_recipe(arm, seed, steps)
+    record_dir = paper.record_dir(arm, seed)
+    if recipe is not None and record_dir is not None:
+        wanted = {**recipe, "sealed": paper.sealed_key()}
+        record = read_record(record_dir, wanted)
+        if record is not None and "rows" in record:
+            return {"rows": record["rows"], "wall_seconds": record["run"]["wall_seconds"],
+                    "workdir": None, "machine": record["run"].get("machine")}
+    if (arm, seed) not in paper.selected():
+        name = arm if arm != "O" or recipe is None else f"O_lr{recipe['learning_rate']:g}"
+        folder = paper.run_dir(name, seed)
+        if recipe is None or not (folder / "sealed.json").is_file() or recipe_difference(
+                json.loads((folder / "recipe.json").read_text()), recipe):
+            return None
+    if arm == "O":
+        workdir = paper.one_step(seed, steps)
+        data, refiner = paper.sealed(str(workdir), tag=f"-O-seed{seed}"), None
+    else:
+        workdir, data = paper.refiner_arm(arm, seed, steps)
+        refiner = workdir
+    rows = sealed_scores(workdir.parent, data, workdir=refiner, max_depth=paper.max_depth,
+                         progress=paper.progress)
+    if record_dir is not None:
+        recipe = json.loads((workdir.parent / "recipe.json").read_text())
+        write_record(record_dir, recipe={**recipe, "sealed": paper.sealed_key()},
+                     run_dir=workdir.parent, paper=paper, rows=rows)
+        rows = read_record(record_dir, {**recipe, "sealed": paper.sealed_key()})["rows"]
+    return {"rows": rows, "wall_seconds": _wall_seconds(workdir.parent), "workdir": workdir,
+            "machine": None}
+
+
+def run_arms(paper: Paper, steps: int) -> tuple[dict[str, Any], dict[str, Any] | None,
+                                                dict[str, list[int]], dict[str, Any]]:
+    """Every (arm, seed) of the grid from its record, OUT or training (the selected ones):
+    ({arm: {"rows", "training_seeds", "steps", "wall_seconds", "workdirs"}} of the arms with
+    at least one finished seed, O's rate choice, {arm: seeds not run yet}, {(arm, seed): run})."""
+    arms, missing, found = {}, {}, {}
+    for arm, seed in paper.grid():  # O:k before O+M:k, which trains on its weights
+        result = collect_run(paper, arm, seed, steps)
+        if result is None:
+            missing.setdefault(arm, []).append(seed)
+        else:
+            found[(arm, seed)] = result
+    for arm in ARMS:
+        done = [seed for a, seed in found if a == arm]
+        if done:
+            runs = [found[(arm, seed)] for seed in done]
+            arms[arm] = {"rows": [r["rows"] for r in runs], "training_seeds": done,
+                         "steps": steps,
+                         "wall_seconds": sum(r["wall_seconds"] for r in runs) / len(runs),
+                         "workdirs": [str(r["workdir"]) if r["workdir"] else None
+                                      for r in runs]}
+    choice = paper.known_rate(steps) if "O" in arms else None
+    return arms, choice, missing, found
 
 
 def m_figures(paper: Paper, workdir: pathlib.Path) -> dict[str, Any]:
@@ -415,7 +660,10 @@ def m_figures(paper: Paper, workdir: pathlib.Path) -> dict[str, Any]:
     path = paper.out / "paper" / "figures.json"
     key = json.loads((workdir.parent / "recipe.json").read_text())
     if path.is_file() and json.loads(path.read_text())["key"] == key:
-        return json.loads(path.read_text())
+        figures = json.loads(path.read_text())
+        if paper.records is not None:
+            evaluate.write_json(paper.records / "M" / "figures.json", _portable(figures))
+        return figures
     sealed = paper.sealed()
     pool, rows, surface = analysis.PixelPool(), analysis.ShadingRows(3), analysis.SurfacePool()
 
@@ -443,7 +691,19 @@ def m_figures(paper: Paper, workdir: pathlib.Path) -> dict[str, Any]:
     figures = {"key": key, "quadratic": quadratic, "surface": surface.summary(),
                "crosscal": cross}
     evaluate.write_json(path, figures)
+    if paper.records is not None:
+        evaluate.write_json(paper.records / "M" / "figures.json", _portable(figures))
     return figures
+
+
+def recorded_figures(paper: Paper, steps: int) -> dict[str, Any]:
+    """M's figures from the records when M's first seed was trained in an earlier session
+    ({} when there are none of this recipe)."""
+    path = None if paper.records is None else paper.records / "M" / "figures.json"
+    if path is None or not path.is_file():
+        return {}
+    figures = json.loads(path.read_text())
+    return figures if figures["key"] == paper.arm_recipe("M", 0, steps) else {}
 
 
 def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:
@@ -458,14 +718,31 @@ def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:
     if paper.quick and publish:
         raise ConfigError(f"--quick is {SMOKE_LABEL}; it does not --publish (drop one)")
     steps, curve = paper.budget_steps()
-    backbone_rows = sealed_scores(paper.out / "runs" / "backbone", paper.sealed(),
-                                  max_depth=paper.max_depth, progress=paper.progress)
-    arms, choice = run_arms(paper, steps)
-    figures = m_figures(paper, pathlib.Path(arms["M"]["workdirs"][0])) if "M" in arms else {}
+    backbone_rows = None
+    recipe = {"arm": "backbone", "backbone_weights": paper.weights(),
+              "sealed": paper.sealed_key()}
+    if paper.records is not None:
+        record = read_record(paper.records / "backbone", recipe)
+        backbone_rows = None if record is None else record.get("rows")
+    if backbone_rows is None:
+        backbone_rows = sealed_scores(paper.out / "runs" / "backbone", paper.sealed(),
+                                      max_depth=paper.max_depth, progress=paper.progress)
+        if paper.records is not None:
+            write_record(paper.records / "backbone", recipe=recipe, run_dir=None, paper=paper,
+                         rows=backbone_rows)
+            backbone_rows = read_record(paper.records / "backbone", recipe)["rows"]
+    arms, choice, missing, found = run_arms(paper, steps)
+    first = found.get(("M", 0))
+    if first is not None and first["workdir"] is not None:
+        figures = m_figures(paper, pathlib.Path(first["workdir"]))
+    else:
+        figures = recorded_figures(paper, steps) if first is not None else {}
     report = paper_report.comparisons_json(
         sealed={"seeds": seeds.SEALED_TEST_SEEDS, "pairs": paper.sizes.sealed_pairs},
-        backbone_rows=backbone_rows, arms=arms)
-    details = {"command": paper.command, "machine": hardware(), "quick": paper.quick,
+        backbone_rows=backbone_rows, arms=arms, missing=missing)
+    machines = sorted({r["machine"] or hardware() for r in found.values()} or {hardware()})
+    details = {"command": paper.command, "machine": "; ".join(machines),
+               "quick": paper.quick,
                "budget": curve, "learning_rate": choice, "backbone_weights": paper.weights(),
                "seeds": {"training": seeds.PAPER_TRAINING_SEEDS[0],
                          "validation": [seeds.BUDGET_VALIDATION_SEED,

@@ -123,18 +123,29 @@ def backbone_metrics(rows) -> dict[str, dict[str, float]]:
     return arm_metrics([rows])
 
 
-def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[str, Any]
-                     ) -> dict[str, Any]:
+NOT_RUN = "not run yet"
+
+
+def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[str, Any],
+                     missing: Mapping[str, Sequence[int]] | None = None) -> dict[str, Any]:
     """paper_comparisons.json. arms: name -> {"rows": per-seed rows, "training_seeds",
-    "steps", "wall_seconds"}."""
+    "steps", "wall_seconds"} (the arms with at least one finished training seed); missing:
+    arm -> its training seeds not run yet, kept as "not_run_yet" when there are any (a
+    comparison of an arm without any seed is left out of "comparisons" and named there)."""
     out_arms = {name: {"training_seeds": list(arm["training_seeds"]), "steps": int(arm["steps"]),
                        "wall_seconds": float(arm["wall_seconds"]),
                        "metrics": arm_metrics(arm["rows"])} for name, arm in arms.items()}
     comparisons = {name: compare(arms[x]["rows"], arms[y]["rows"])
                    for name, x, y, _ in COMPARISONS if x in arms and y in arms}
-    return {"sealed": {"seeds": list(sealed["seeds"]), "pairs": int(sealed["pairs"])},
-            "backbone": {"metrics": backbone_metrics(backbone_rows)},
-            "arms": out_arms, "comparisons": comparisons}
+    report = {"sealed": {"seeds": list(sealed["seeds"]), "pairs": int(sealed["pairs"])},
+              "backbone": {"metrics": backbone_metrics(backbone_rows)},
+              "arms": out_arms, "comparisons": comparisons}
+    missing = {arm: [int(s) for s in seeds] for arm, seeds in (missing or {}).items() if seeds}
+    if missing:
+        report["not_run_yet"] = {
+            "runs": missing,
+            "comparisons": [name for name, x, y, _ in COMPARISONS if name not in comparisons]}
+    return report
 
 
 def _cell(name: str, value: Mapping[str, float]) -> str:
@@ -165,14 +176,33 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
         f"{details['backbone_weights']}. Machine: {details['machine']}. Mean ± standard error "
         "over training seeds; per-image means over pixels <= 100 m.", "",
         header, rule, "| backbone | " + " | ".join(_cell(n, base[n]) for n in names) + " |"]
-    for name, arm in report["arms"].items():
+    not_run = report.get("not_run_yet", {}).get("runs", {})
+    order = ("M", "A", "A_s", "O", "O+M")
+    arm_names = sorted({*report["arms"], *not_run},
+                       key=lambda a: (order.index(a) if a in order else len(order), a))
+    for name in arm_names:
+        arm, absent = report["arms"].get(name), not_run.get(name, [])
+        later = (f"; seed{'s' if len(absent) > 1 else ''} {', '.join(map(str, absent))} "
+                 f"{NOT_RUN}") if absent else ""
+        if arm is None:
+            lines.append(f"| {name} ({NOT_RUN}: seeds {', '.join(map(str, absent))}) | "
+                         + " | ".join("—" for _ in names) + " |")
+            continue
         lines.append(f"| {name} ({len(arm['training_seeds'])} seeds, {arm['steps']} steps, "
-                     f"{arm['wall_seconds']:.0f} s/run) | "
+                     f"{arm['wall_seconds']:.0f} s/run{later}) | "
                      + " | ".join(_cell(n, arm["metrics"][n]) for n in names) + " |")
+    if not_run:
+        lines += ["", "**The grid is not finished**: " + "; ".join(
+            f"{arm} seed{'s' if len(s) > 1 else ''} {', '.join(map(str, s))}"
+            for arm, s in not_run.items()) + f" {NOT_RUN} (their rows and comparisons say so)."]
     lines += ["", "| Claim | X − Y depth error (m) | 95 % interval | verdict |",
               "|---|---|---|---|"]
     claims = {name: claim for name, _, _, claim in COMPARISONS}
-    for name, c in report["comparisons"].items():
+    for name, _, _, _ in COMPARISONS:
+        c = report["comparisons"].get(name)
+        if c is None:
+            lines.append(f"| {name}: {claims[name]} | {NOT_RUN} | | {NOT_RUN} |")
+            continue
         lines.append(f"| {name}: {claims[name]} | {c['difference']:+.3f} ± {c['se']:.3f} | "
                      f"[{c['ci95'][0]:+.3f}, {c['ci95'][1]:+.3f}] | {c['verdict']} |")
     if "M" in report["arms"]:
