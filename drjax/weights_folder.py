@@ -98,6 +98,27 @@ def portable(value, *, run_area=None):
     return value
 
 
+def interpolate(start, end, alpha: float):
+    """The parameter tree (1 - alpha) * start + alpha * end, leaf by leaf (weight-space
+    interpolation of two fine-tuned copies of one network: alpha 0 is `start`, 1 is `end`).
+
+    Pure. Args: start, end: parameter trees of the same structure, shapes and dtypes; alpha: a
+    float in [0, 1]. Raises ValueError naming the problem when the trees differ or alpha is
+    outside [0, 1]."""
+    if not 0.0 <= float(alpha) <= 1.0:
+        raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+    if jax.tree.structure(start) != jax.tree.structure(end):
+        raise ValueError("the two parameter trees have different structures")
+    shapes = [(np.shape(a), np.shape(b)) for a, b in zip(jax.tree.leaves(start),
+                                                         jax.tree.leaves(end))]
+    if any(a != b for a, b in shapes):
+        raise ValueError("the two parameter trees have leaves of different shapes")
+    return jax.tree.map(
+        lambda a, b: (np.asarray(a, np.float64) * (1.0 - alpha)
+                      + np.asarray(b, np.float64) * alpha).astype(np.asarray(a).dtype),
+        start, end)
+
+
 def fingerprint(params) -> str:
     """A short content hash of a parameter tree (hex): equal for equal weights wherever they
     were read from (a weights folder, a training workdir), so records can tell weights apart

@@ -70,6 +70,24 @@ def configure(parser):
                          "instead of the latest")
 
 
+    interpolate = sub.add_parser(
+        "interpolate", help="weights between two fine-tuned copies of one network",
+        description="Writes (1 - ALPHA) x START + ALPHA x END, parameter by parameter, as a "
+        "weights folder: e.g. the shipped weights and a fine-tuning of them on a new world, to "
+        "keep what the start knew while taking part of what the end learned. The manifest is "
+        "END's, with both weights' hashes and ALPHA under \"interpolation\".")
+    interpolate.add_argument("--start", default="shipped",
+                             help="weights folder, training workdir or 'shipped' (default)")
+    interpolate.add_argument("--end", required=True, help="weights folder or training workdir")
+    interpolate.add_argument("--alpha", type=float, required=True, help="END's share, in [0, 1]")
+    interpolate.add_argument("--out", required=True, help="weights folder to write")
+    interpolate.add_argument("--evaluation", help="JSON from `drjax backbone evaluate` to record")
+    interpolate.add_argument("--command", dest="made_by", help="the command that made the weights")
+    interpolate.add_argument("--stage", help="the stage name to record")
+    interpolate.add_argument("--stage-config", metavar="FILE.py:ARG",
+                             help="the config END was trained with, to record")
+
+
 def _machine() -> str:
     try:
         for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
@@ -361,7 +379,55 @@ def run_compare(args) -> dict:
     return result
 
 
+def run_interpolate(args) -> pathlib.Path:
+    from drjax import weights_folder
+    from drjax.backbones import learned
+    from drjax.errors import InputError
+
+    if not 0.0 <= args.alpha <= 1.0:
+        raise InputError(f"--alpha must be in [0, 1], got {args.alpha:g}", args.end)
+    start = None if args.start == "shipped" else args.start
+    start_model, start_params, start_manifest = learned.load(start)
+    end_model, end_params, end_manifest = learned.load(args.end)
+    if start_model != end_model:
+        raise InputError(f"not the same network as {args.start} (its model config differs), so "
+                         "the weights cannot be interpolated", args.end)
+    params = weights_folder.interpolate(start_params, end_params, args.alpha)
+    manifest = {key: value for key, value in end_manifest.items()
+                if key not in ("num_parameters", "source")}
+    if not weights_folder.is_weights_folder(args.end):  # a training workdir: its config
+        from drjax import checkpoints
+
+        saved = checkpoints.read_config(args.end)
+        manifest.update(model=saved.model.to_dict(), config=saved.to_dict())
+    manifest["interpolation"] = {
+        "alpha": args.alpha,
+        "start": {"weights": _weights_name(args.start),
+                  "weights_hash": weights_folder.fingerprint(start_params),
+                  "stage": start_manifest.get("stage")},
+        "end": {"weights": _weights_name(args.end),
+                "weights_hash": weights_folder.fingerprint(end_params),
+                "stage": end_manifest.get("stage"), "steps": end_manifest.get("steps")}}
+    if args.made_by:
+        manifest["made_by"] = args.made_by
+    if args.stage:
+        manifest["stage"] = str(args.stage)
+    if args.stage_config:
+        manifest["stage_config"] = args.stage_config
+    if args.evaluation:
+        evaluation = _read_json(args.evaluation, "--evaluation")
+        manifest["heldout"] = {name: {k: v for k, v in part.items() if k != "rows"}
+                               for name, part in evaluation.items() if isinstance(part, dict)}
+    path = weights_folder.write(args.out, params, weights_folder.portable(manifest))
+    print(f"wrote {path} (params.msgpack, manifest.json): {1 - args.alpha:g} x {args.start} + "
+          f"{args.alpha:g} x {args.end}")
+    return path
+
+
 def run(args) -> int:
+    if args.action == "interpolate":
+        run_interpolate(args)
+        return 0
     if args.action == "evaluate":
         run_evaluate(args)
     elif args.action == "compare":
