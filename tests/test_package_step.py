@@ -10,12 +10,14 @@ import shutil
 import numpy as np
 import pytest
 
+from _tiny_backbone import random_params
 from _train_fakes import FakeTrainIterator, fake_examples
 from drjax import checkpoints, cli, lineage, weights_folder
 from drjax.backbones import learned
 from drjax.configuration import load_config
 from drjax.data.prepare import prepare_dataset
 from drjax.errors import InputError
+from drjax.tasks.backbone import build_model
 from drjax.train import train_and_evaluate
 
 CONFIGS = pathlib.Path(__file__).resolve().parents[1] / "configs"
@@ -52,8 +54,18 @@ def backbone_runs(tmp_path_factory):
                            width=96, seed=1, workers=1, backbone_options={"num_disparities": 32})
     base = f"{CONFIGS}/backbone_synthetic.py:stage=1"
     stage1 = root / "stage1"
-    train_and_evaluate(load_config(base, BACKBONE_OVERRIDES + [
-        f"--config.data.dir={data}", f"--config.train.steps={STEPS}"]), stage1)
+    config = load_config(base, BACKBONE_OVERRIDES + [
+        f"--config.data.dir={data}", f"--config.train.steps={STEPS}"])
+    # The checkpoints a run would keep at steps 2 and 4, written without training (compiling
+    # even a tiny DrStereo train step takes a minute on 2 cores): what package reads of them.
+    checkpoints.write_config(stage1, config)
+    saver = checkpoints.Checkpointer(stage1, keep=3, async_save=False)
+    try:
+        for step in (2, STEPS):
+            saver.save(step, {"params": random_params(build_model(config.model), seed=step),
+                              "step": np.int32(step)}, {})
+    finally:
+        saver.close()
     stage2 = shutil.copytree(stage1, root / "stage2")
     config = json.loads((stage2 / "config.json").read_text())
     config["train"].update(init_from=str(stage1), steps=2)

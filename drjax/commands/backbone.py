@@ -58,18 +58,7 @@ def configure(parser):
     package.add_argument("--workdir", required=True, help="drjax train --workdir of the backbone")
     package.add_argument("--out", required=True, help="weights folder to write")
     package.add_argument("--evaluation", help="JSON from `drjax backbone evaluate` to record")
-    package.add_argument("--command", dest="made_by", help="the command that made the weights")
-    package.add_argument("--wall-seconds", type=float, help="training wall time to record")
-    package.add_argument("--stage", help="the stage name to record (a row of the config's "
-                         "stage table, e.g. 21)")
-    package.add_argument("--stage-config", metavar="FILE.py:ARG",
-                         help="the config the stage was trained with, to record "
-                         "(e.g. configs/backbone_synthetic.py:stage=21)")
-    package.add_argument("--step", type=int, default=None, metavar="N",
-                         help="package the checkpoint of step N (one the workdir keeps) "
-                         "instead of the latest")
-
-
+    add_package_arguments(package, "configs/backbone_synthetic.py:stage=21")
     interpolate = sub.add_parser(
         "interpolate", help="weights between two fine-tuned copies of one network",
         description="Writes (1 - ALPHA) x START + ALPHA x END, parameter by parameter, as a "
@@ -86,6 +75,20 @@ def configure(parser):
     interpolate.add_argument("--stage", help="the stage name to record")
     interpolate.add_argument("--stage-config", metavar="FILE.py:ARG",
                              help="the config END was trained with, to record")
+
+
+def add_package_arguments(package, example_config: str) -> None:
+    """The provenance and step flags `drjax backbone package` and `drjax refiner package` share."""
+    package.add_argument("--command", dest="made_by", help="the command that made the weights")
+    package.add_argument("--wall-seconds", type=float, help="training wall time to record")
+    package.add_argument("--stage", help="the stage name to record (a row of the config's "
+                         "stage table)")
+    package.add_argument("--stage-config", metavar="FILE.py:ARG",
+                         help=f"the config the stage was trained with, to record (e.g. "
+                         f"{example_config})")
+    package.add_argument("--step", type=int, default=None, metavar="N",
+                         help="package the checkpoint of step N (one the workdir keeps) "
+                         "instead of the latest")
 
 
 def _machine() -> str:

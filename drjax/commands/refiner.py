@@ -13,16 +13,9 @@ def configure(parser):
         "package", help="write a refiner training run as a weights folder with its manifest")
     package.add_argument("--workdir", required=True, help="drjax train --workdir of the refiner")
     package.add_argument("--out", required=True, help="weights folder to write")
-    package.add_argument("--command", dest="made_by", help="the command that made the weights")
-    package.add_argument("--wall-seconds", type=float, help="training wall time to record")
-    package.add_argument("--stage", help="the stage name to record (a row of the config's "
-                         "stage table, e.g. 21)")
-    package.add_argument("--stage-config", metavar="FILE.py:ARG",
-                         help="the config the stage was trained with, to record "
-                         "(e.g. configs/backbone_synthetic.py:stage=21)")
-    package.add_argument("--step", type=int, default=None, metavar="N",
-                         help="package the checkpoint of step N (one the workdir keeps) "
-                         "instead of the latest")
+    from drjax.commands.backbone import add_package_arguments
+
+    add_package_arguments(package, "configs/refiner_pretrain.py:stage=17")
 
 
 def run_package(args) -> pathlib.Path:
