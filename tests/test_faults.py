@@ -437,7 +437,7 @@ def test_second_drjax_train_on_a_busy_workdir_is_refused_and_the_first_is_untouc
     start = time.monotonic()  # the start-up no refusal can beat: Python and JAX imports
     subprocess.run([sys.executable, "-c", "import drjax.cli"], check=True, timeout=120)
     start_up = time.monotonic() - start
-    out, err = first.communicate(timeout=900)  # a guard against a hang, not a speed test
+    out, err = first.communicate(timeout=300)  # a guard against a hang, not a speed test
     assert first.returncode == 0, err
     assert second.returncode == 2 and took - start_up < 5, (took, start_up, second.stderr)
     (line,) = second.stderr.splitlines()
