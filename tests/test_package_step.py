@@ -164,11 +164,11 @@ def test_portable_makes_absolute_paths_relative(tmp_path, monkeypatch):
     checkout, area = tmp_path / "checkout", tmp_path / "elsewhere"
     checkout.mkdir()
     monkeypatch.chdir(checkout)
-    manifest = {"data": str(checkout / "runs" / "d"), "n": 3, "url": "https://x.org/work/a",
+    manifest = {"data": str(checkout / "runs" / "d"), "n": 3, "url": "https://x.org/docs/a",
                 "cmd": f"drjax train --workdir {area / 'w'} --config.data.dir={checkout}/runs/d",
                 "other": ["/" + "work/far/away/name"]}
     assert weights_folder.portable(manifest, run_area=area) == {
-        "data": "runs/d", "n": 3, "url": "https://x.org/work/a",
+        "data": "runs/d", "n": 3, "url": "https://x.org/docs/a",
         "cmd": "drjax train --workdir w --config.data.dir=runs/d", "other": ["name"]}
 
 

@@ -430,8 +430,7 @@ def run_interpolate(args) -> pathlib.Path:
 def run(args) -> int:
     if args.action == "interpolate":
         run_interpolate(args)
-        return 0
-    if args.action == "evaluate":
+    elif args.action == "evaluate":
         run_evaluate(args)
     elif args.action == "compare":
         run_compare(args)
