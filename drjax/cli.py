@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import faulthandler
 import importlib
+import signal
 import sys
 
 from drjax.errors import DrjaxError
@@ -27,6 +29,18 @@ SUBCOMMANDS = {
     "demo": "the main job: synthetic data, learned backbone, training, evaluation and inference",
     "bench": "speed benchmark of drjax against its PyTorch twin",
 }
+
+
+def dump_stacks_on_sigusr1() -> bool:
+    """`kill -USR1 PID` prints every thread's Python stack of a running drjax to stderr and
+    lets it go on: what a run that seems stuck is waiting for. False where there is no SIGUSR1."""
+    if not hasattr(signal, "SIGUSR1"):
+        return False
+    try:
+        faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
+    except (AttributeError, ValueError, OSError):  # no usable stderr (a daemon), another thread
+        return False
+    return True
 
 
 def _load(name: str):
@@ -69,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     if extra and not getattr(args._module, "ACCEPTS_CONFIG_OVERRIDES", False):
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     args.config_overrides = extra
+    dump_stacks_on_sigusr1()
     from drjax import write_faults
 
     # Without --debug, a library thread's traceback (Orbax's save threads log each failure)

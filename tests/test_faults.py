@@ -10,6 +10,7 @@ import errno
 import json
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -420,6 +421,34 @@ def test_a_lock_file_that_is_not_drjax_is_left_alone(tmp_path):
     assert mine.read_text() == "my notes, not a lock\n"
 
 
+def _communicate_or_dump_stacks(process, timeout):
+    """communicate(), a guard against a hang, not a speed test: a process still running after
+    `timeout` s prints its threads' stacks (drjax's SIGUSR1), is killed, and the test fails
+    with them."""
+    try:
+        return process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.send_signal(signal.SIGUSR1)
+        time.sleep(3)
+        process.kill()
+        out, err = process.communicate()
+        pytest.fail(f"pid {process.pid} still running after {timeout} s; its stacks:\n"
+                    f"{err[-20000:]}")
+
+
+def test_sigusr1_prints_every_thread_stack_and_the_command_goes_on():
+    code = ("import os, signal, sys, threading, time; from drjax import cli\n"
+            "assert cli.dump_stacks_on_sigusr1()\n"
+            "threading.Thread(target=time.sleep, args=(30,), daemon=True, name='sleeper').start()\n"
+            "os.kill(os.getpid(), signal.SIGUSR1); time.sleep(0.2); print('went on')")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0 and done.stdout.strip() == "went on", done.stderr
+    # the main thread and the sleeper, each with its frames
+    assert "Current thread 0x" in done.stderr and re.search(r"(^|\n)Thread 0x", done.stderr), done.stderr
+    assert 'line 4 in <module>' in done.stderr and "threading.py" in done.stderr, done.stderr
+
+
 def test_second_drjax_train_on_a_busy_workdir_is_refused_and_the_first_is_untouched(
         lone, data_dir, tmp_path):
     workdir = tmp_path / "run"
@@ -437,7 +466,7 @@ def test_second_drjax_train_on_a_busy_workdir_is_refused_and_the_first_is_untouc
     start = time.monotonic()  # the start-up no refusal can beat: Python and JAX imports
     subprocess.run([sys.executable, "-c", "import drjax.cli"], check=True, timeout=120)
     start_up = time.monotonic() - start
-    out, err = first.communicate(timeout=300)  # a guard against a hang, not a speed test
+    out, err = _communicate_or_dump_stacks(first, timeout=300)
     assert first.returncode == 0, err
     assert second.returncode == 2 and took - start_up < 5, (took, start_up, second.stderr)
     (line,) = second.stderr.splitlines()
