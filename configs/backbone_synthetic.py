@@ -140,6 +140,12 @@ STAGES = {
         "train.checkpoint_every": 400, "train.keep_checkpoints": 12},
         "candidate for real scenes: rich_world's recipe for 4000 steps on 8000 fresh mixed "
         "pairs, each seen once (chosen on validation by the rule in docs/BACKBONE.md)"),
+    "rich_refresh": ("rich_long", False, (_NEW, 73, 2400, "mixed", 0.3), {
+        "seed": 73, "train.init_from": "", "train.steps": 1200, "train.learning_rate": 3e-5,
+        "train.warmup_steps": 50, "train.checkpoint_every": 400},
+        "candidate for real scenes: rich_long's step 4000 (--config.train.init_from=ITS "
+        "WEIGHTS) for 1200 steps at 0.3x its learning rate on 2400 fresh pairs, 70 % of them "
+        "classic (--mix-fraction 0.3), each seen once"),
 }
 
 
