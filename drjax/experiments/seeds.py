@@ -35,6 +35,7 @@ USED = {
     "backbone and refiner comparisons": (*range(21, 47), 49, 50, 51, 52, 55, 58, 59, 61, 62),
     "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_world)": (70,),
     "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_long)": (71,),
+    "backbone training data, 70 % classic (configs/backbone_synthetic.py:stage=rich_refresh)": (73,),
     "validation of rich-world backbones (80: rich world, 81: classic world)": (80, 81),
     "transfer to foreign backbones (drjax.benchmarks.transfer)": (90, 91, 92),
 }
