@@ -71,9 +71,10 @@ def test_losses_and_their_gradients_stay_finite_at_extremes(data, shape):
 @settings(max_examples=20)
 @given(
     width=st.sampled_from([1, 2, 7]),
-    # XLA on CPU flushes subnormal floats to zero, so a disparity of 1e-45 px samples x itself.
-    disparity=st.one_of(st.floats(-50.0, 50.0, allow_subnormal=False), st.just(0.0),
-                        st.floats(1e3, 1e6)),
+    # XLA on CPU flushes subnormal floats to zero, so a disparity of 1e-45 px samples x itself;
+    # the map is float32, so float32's subnormals (1.9e-39 is one) are left out, not float64's.
+    disparity=st.one_of(st.floats(-50.0, 50.0, width=32, allow_subnormal=False), st.just(0.0),
+                        st.floats(1e3, 1e6, width=32)),
 )
 def test_warp_is_finite_and_valid_marks_in_range_samples(width, disparity):
     right = jnp.linspace(0.0, 1.0, 3 * width * 2).reshape(3, width, 2)
@@ -81,7 +82,7 @@ def test_warp_is_finite_and_valid_marks_in_range_samples(width, disparity):
     warped, valid = warp.warp_right_to_left(right, disparity_map)
     assert warped.shape == right.shape and valid.shape == (3, width)
     assert np.all(np.isfinite(warped))
-    source = np.arange(width) - np.float32(disparity)
+    source = np.arange(width, dtype=np.float32) - np.float32(disparity)  # in float32, as the warp
     np.testing.assert_array_equal(valid[0], ((source >= 0) & (source <= width - 1)).astype(float))
     grad = jax.grad(lambda d: warp.warp_right_to_left(right, d)[0].sum())(disparity_map)
     assert np.all(np.isfinite(grad))
