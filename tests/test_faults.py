@@ -131,9 +131,11 @@ def test_full_disk_inside_an_orbax_save_is_one_line_and_rerun_ends_identical(
     assert train_cli(workdir, data_dir) == 2
     lines = error_lines(capfd)
     assert len(lines) <= 5, lines
-    assert lines[-1] == (f"drjax train: error: {workdir.absolute() / 'checkpoints'}: "
-                         f"{NO_SPACE} ({disk_space.format_mb(disk_space.free_bytes(workdir))} "
-                         "free)")
+    # The free space it names is the disk's at the fault; another process may write beside it.
+    said = re.fullmatch(re.escape(f"drjax train: error: {workdir.absolute() / 'checkpoints'}: "
+                                  f"{NO_SPACE} (") + r"([0-9.]+) MB free\)", lines[-1])
+    assert said, lines[-1]
+    assert abs(float(said[1]) * disk_space.MB - disk_space.free_bytes(workdir)) < 256 * disk_space.MB
     assert checkpoints.kept_steps(workdir) == [2]  # step 4 never got its final name
     monkeypatch.undo()
     assert train_cli(workdir, data_dir) == 0

@@ -169,6 +169,32 @@ def test_cli_errors_are_one_line_and_exit_2(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
+def test_cli_passes_the_rich_world_options_to_the_renderer(tmp_path, monkeypatch, capsys):
+    from drjax.data import prepare as prepare_module
+
+    seen = {}
+
+    def record(source, **options):
+        seen.update(options, source=source)
+        raise ValueError("recorded")  # stop before any rendering
+
+    monkeypatch.setattr(prepare_module, "prepare_dataset", record)
+    code = main(["prepare", "--source", "synthetic", "--data-dir", str(tmp_path / "out"),
+                 "--world", "mixed", "--mix-fraction", "0.3", "--camera-mismatch", "0.25"])
+    assert code == 2 and "recorded" in capsys.readouterr().err
+    assert seen["source"] == "synthetic" and seen["world"] == "mixed"
+    assert seen["mix_fraction"] == 0.3 and seen["camera_mismatch"] == 0.25
+
+
+def test_a_negative_camera_mismatch_is_one_line_naming_it(tmp_path, capsys):
+    code = main(["prepare", "--source", "synthetic", "--data-dir", str(tmp_path / "out"),
+                 "--num-examples", "2", "--height", "16", "--width", "32", "--world", "rich",
+                 "--camera-mismatch", "-0.5"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.count("\n") == 0, err
+    assert err.startswith("drjax prepare: error:") and "camera_mismatch" in err, err
+
+
 def test_sigkill_during_prepare_then_rerun_completes(tmp_path):
     target = tmp_path / "killed ds ü"  # spaces and unicode in the path, too
     command = [

@@ -41,6 +41,9 @@ def configure(parser):
     )
     parser.add_argument("--mix-fraction", type=float,
                         help="synthetic --world mixed: share of rich scenes (default 0.5)")
+    parser.add_argument("--camera-mismatch", type=float,
+                        help="synthetic rich world: scale of the two cameras' differences in "
+                        "exposure, colour balance, blur and noise (default 1; 0: equal cameras)")
     parser.add_argument("--texture-dir",
                         help="synthetic rich world: photographs to texture with (default: "
                         "scikit-image's sample photographs)")
@@ -119,6 +122,7 @@ def run(args) -> int:
     options = dict(
         focal=args.focal, baseline=args.baseline, doffs=args.doffs, mask=args.mask, sky=args.sky,
         world=args.world, mix_fraction=args.mix_fraction, texture_dir=args.texture_dir,
+        camera_mismatch=args.camera_mismatch,
     )
     if args.source == "folder":
         options.update(
