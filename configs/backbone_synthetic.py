@@ -146,6 +146,11 @@ STAGES = {
         "candidate for real scenes: rich_long's step 4000 (--config.train.init_from=ITS "
         "WEIGHTS) for 1200 steps at 0.3x its learning rate on 2400 fresh pairs, 70 % of them "
         "classic (--mix-fraction 0.3), each seen once"),
+    "rich_even": ("20", False, (_NEW, 74, 8000, "mixed", 0.5, 0.5), {
+        "seed": 74, "train.init_from": "shipped", "train.steps": 4000,
+        "train.checkpoint_every": 400, "train.keep_checkpoints": 12},
+        "candidate for real scenes: rich_long's recipe on 8000 fresh mixed pairs whose rich "
+        "scenes have cameras half as unequal (--camera-mismatch 0.5)"),
 }
 
 

@@ -18,11 +18,11 @@ shift || true
 out="${DRJAX_WEIGHTS_OUT:-drjax/backbones/weights}"
 table=configs/backbone_synthetic.py
 declare -A data  # stage -> the data set it trained on
-mapfile -t rows < <("${PYTHON:-python3}" "$table")  # "STAGE auto | stage N | new SEED PAIRS [WORLD [RICH_SHARE]]"
+mapfile -t rows < <("${PYTHON:-python3}" "$table")  # "STAGE auto | stage N | new SEED PAIRS [WORLD [RICH_SHARE [CAMERA_MISMATCH]]]"
 last=$(( ${#rows[@]} - 1 ))
 started=$(date +%s)
 for i in "${!rows[@]}"; do
-  read -r stage kind a b world mix <<<"${rows[$i]}"
+  read -r stage kind a b world mix cameras <<<"${rows[$i]}"
   args=(--config "$table:stage=$stage" --workdir "$workdir/stage$stage")
   if [ "$i" -gt 0 ]; then
     read -r previous _ <<<"${rows[$((i - 1))]}"
@@ -34,7 +34,8 @@ for i in "${!rows[@]}"; do
       if [ ! -f "$workdir/stage$stage-data/dataset_info.json" ]; then
         drjax prepare --source synthetic --backbone sgbm --data-dir "$workdir/stage$stage-data" \
           --num-examples "$b" --height 192 --width 384 --seed "$a" --test-fraction 0.02 \
-          --world "${world:-classic}" ${mix:+--mix-fraction "$mix"} --overwrite
+          --world "${world:-classic}" ${mix:+--mix-fraction "$mix"} \
+          ${cameras:+--camera-mismatch "$cameras"} --overwrite
       fi
       data[$stage]="$workdir/stage$stage-data"
       args+=(--config.data.dir="${data[$stage]}") ;;
