@@ -161,3 +161,25 @@ def test_bad_requests_are_refused(data_dir, tmp_path):
             process_count=20,
             split="test",
         )
+
+
+
+def test_the_training_pipeline_opens_its_source_in_the_thread_that_builds_it(
+        data_dir, monkeypatch):
+    """Opened first from grain's prefetch threads, the TFDS source's first import can deadlock
+    (a training once hung there for good): it is opened before they start."""
+    import threading
+
+    opened_in = []
+    real = pipeline._data_source
+
+    def recording(*args, **kwargs):
+        opened_in.append(threading.current_thread())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "_data_source", recording)
+    iterator = pipeline.make_train_iterator(
+        data_dir, batch_size=2, crop_size=(32, 48), seed=0, process_index=0, process_count=1)
+    for _ in range(3):
+        next(iterator)
+    assert opened_in and set(opened_in) == {threading.current_thread()}, opened_in

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import threading
 from collections.abc import Iterator
 
 import jax
@@ -140,19 +141,31 @@ def iterate_examples(data_dir, *, split: str = "test", folds=None) -> Iterator[d
 
 
 class _Subset:
-    """Random access to the chosen records of a TFDS data source, decoded to numpy."""
+    """Random access to the chosen records of a TFDS data source, decoded to numpy.
+
+    `open()` it in the thread that builds the pipeline: opened first from grain's prefetch
+    threads, two of them importing TFDS at once can deadlock for good (Python 3.11's
+    functools.cached_property holds one lock for all of etils' lazy modules while it imports,
+    against the import lock of the module the other thread is importing)."""
+
+    _opening = threading.Lock()  # one class-wide lock, for the same reason
 
     def __init__(self, path: pathlib.Path, split: str, indices: list[int]):
         self._path, self._split, self._indices = path, split, indices
         self._source = None
 
+    def open(self) -> _Subset:
+        if self._source is None:
+            with self._opening:
+                if self._source is None:
+                    self._source = _data_source(self._path, self._split)
+        return self
+
     def __len__(self):
         return len(self._indices)
 
     def __getitem__(self, index):
-        if self._source is None:
-            self._source = _data_source(self._path, self._split)
-        return _to_numpy(self._source[self._indices[index]])
+        return _to_numpy(self.open()._source[self._indices[index]])
 
 
 def crop_and_augment(
@@ -231,7 +244,7 @@ def make_train_iterator(
         )
     crop = tuple(int(c) for c in crop_size)
     dataset = (
-        grain.MapDataset.source(_Subset(path, names[0], local))
+        grain.MapDataset.source(_Subset(path, names[0], local).open())
         .shuffle(seed=int(seed) % 2**32)
         .random_map(
             lambda ex, rng: crop_and_augment(ex, rng, crop_size=crop, augment=augment),
