@@ -7,13 +7,14 @@ weights drjax ships, as one table.
 `get_config()` is the shipped stage (SHIPPED_STAGE); `get_config("stage=N")` any row of STAGES,
 the rejected candidates included (`stage=per_image`, `stage=occluded`). Each row changes a few
 keys of the row it starts from; `bash launch/train_backbone.sh DIR` runs the shipped rows in
-order, each from the weights of the one before, and packages the last. Why each stage was run
-and what it measured: docs/HISTORY.md.
+order, each from the weights of the one before, and packages the last (a soup of it with its
+SOUPS partner where the table says so). Why each stage was run and what it measured:
+docs/HISTORY.md.
 """
 
 import default
 
-SHIPPED_STAGE = 20
+SHIPPED_STAGE = 21
 
 
 def _stage_one():
@@ -151,7 +152,18 @@ STAGES = {
         "train.checkpoint_every": 400, "train.keep_checkpoints": 12},
         "candidate for real scenes: rich_long's recipe on 8000 fresh mixed pairs whose rich "
         "scenes have cameras half as unequal (--camera-mismatch 0.5)"),
+    "21": ("20", True, (_NEW, 74, 8000, "mixed", 0.5, 0.5), {
+        "seed": 74, "train.steps": 4000, "train.checkpoint_every": 400,
+        "train.keep_checkpoints": 12},
+        "rich_even's recipe, shipped as a soup: 0.5 x its step 4000 + 0.5 x rich_long's step "
+        "4000 (`drjax backbone interpolate`; two fine-tunings of stage 20 on scenes with floors, "
+        "walls, tables and steps), chosen on validation by the rule in docs/BACKBONE.md"),
 }
+
+
+# A shipped row whose weights are a soup: (1 - ALPHA) x PARTNER's last step + ALPHA x its own,
+# PARTNER a row trained from the same weights as it (`drjax backbone interpolate`).
+SOUPS = {"21": ("rich_long", 0.5)}
 
 
 def shipped_stages() -> list[str]:
@@ -164,8 +176,18 @@ def get_config(arg=None):
     return default.stage_from_table(STAGES, _stage_one, SHIPPED_STAGE, arg)
 
 
-if __name__ == "__main__":  # for launch/train_backbone.sh: one line per shipped stage
-    for _name in shipped_stages():
-        _scenes = STAGES[_name][2]
-        _scenes = (_scenes,) if isinstance(_scenes, str) else _scenes
-        print(_name, *_scenes)
+def _scenes(name: str) -> tuple:
+    scenes = STAGES[name][2]
+    return (scenes,) if isinstance(scenes, str) else scenes
+
+
+if __name__ == "__main__":  # for launch/train_backbone.sh
+    import sys
+
+    if sys.argv[1:2] == ["soup"]:  # "PARTNER ALPHA SCENES..." of the stage named, if a soup
+        if sys.argv[2] in SOUPS:
+            _partner, _alpha = SOUPS[sys.argv[2]]
+            print(_partner, _alpha, *_scenes(_partner))
+    else:  # one line per shipped stage
+        for _name in shipped_stages():
+            print(_name, *_scenes(_name))

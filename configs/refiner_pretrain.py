@@ -12,7 +12,7 @@ and what it measured: docs/HISTORY.md.
 import default
 import synthetic_paper
 
-SHIPPED_STAGE = 16
+SHIPPED_STAGE = 17
 
 
 def _stage_one():
@@ -49,7 +49,8 @@ STAGES = {
     "13": ("12", 19, 800, {}, "new scenes through a new backbone (stage 16 then)"),
     "14": ("13", 42, 800, {}, "new scenes through a new backbone (stage 17 then)"),
     "15": ("14", 48, 800, {}, "new scenes through a new backbone (stage 19 then)"),
-    "16": ("15", 60, 800, {}, "new scenes through the shipped backbone (stage 20)"),
+    "16": ("15", 60, 800, {}, "new scenes through a new backbone (stage 20 then)"),
+    "17": ("16", 72, 800, {}, "new scenes through the shipped backbone (stage 21)"),
 }
 
 

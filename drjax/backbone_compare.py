@@ -158,7 +158,9 @@ def markdown(result: Mapping, *, title: str = "") -> str:
 def training_seeds(manifest: Mapping) -> set[int]:
     """The synthetic data seeds a weights folder's manifest says it was trained on, stage by
     stage back through "init_from" (a training workdir's manifest names none): a flat list of
-    earlier stages (the shipped manifests), a record nesting each one (as packaged), or both."""
+    earlier stages (the shipped manifests), a record nesting each one (as packaged), or both;
+    weights interpolated from two (`drjax backbone interpolate`) add the start's
+    "interpolation" "training_seeds"."""
     seeds, pending = set(), [manifest]
     while pending:
         stage = pending.pop()
@@ -168,4 +170,6 @@ def training_seeds(manifest: Mapping) -> set[int]:
             if stage.get("data_seed") is not None:
                 seeds.add(int(stage["data_seed"]))
             pending.append(stage.get("init_from"))
+            start = (stage.get("interpolation") or {}).get("start") or {}
+            seeds.update(int(seed) for seed in start.get("training_seeds") or ())
     return seeds

@@ -7,6 +7,8 @@
 # Then it scores the result on the demo's held-out split beside SGBM (and on the Middlebury
 # scenes when ../shared/data/middlebury-v2 is beside the checkout) and writes the weights with
 # their manifest. Why each stage and what it measured: docs/HISTORY.md.
+# A stage the table ships as a soup (SOUPS) trains its partner row too, from the same start,
+# and ships the two mixed (`drjax backbone interpolate`).
 # Interrupted? Run the same command again: each stage resumes from its latest checkpoint, and a
 # finished stage only scores its held-out split again.
 #
@@ -18,6 +20,21 @@ shift || true
 out="${DRJAX_WEIGHTS_OUT:-drjax/backbones/weights}"
 table=configs/backbone_synthetic.py
 declare -A data  # stage -> the data set it trained on
+scenes() {  # scenes() NAME KIND A B [WORLD [RICH_SHARE [CAMERA_MISMATCH]]]: data[NAME], rendered if new
+  local name=$1 kind=$2 a=$3 b=$4 world=${5:-} mix=${6:-} cameras=${7:-}
+  case "$kind" in
+    auto) data[$name]="$workdir/stage$name/data" ;;  # config.data.auto_prepare renders it there
+    new)
+      if [ ! -f "$workdir/stage$name-data/dataset_info.json" ]; then
+        drjax prepare --source synthetic --backbone sgbm --data-dir "$workdir/stage$name-data" \
+          --num-examples "$b" --height 192 --width 384 --seed "$a" --test-fraction 0.02 \
+          --world "${world:-classic}" ${mix:+--mix-fraction "$mix"} \
+          ${cameras:+--camera-mismatch "$cameras"} --overwrite
+      fi
+      data[$name]="$workdir/stage$name-data" ;;
+    stage) data[$name]="${data[$a]}" ;;
+  esac
+}
 mapfile -t rows < <("${PYTHON:-python3}" "$table")  # "STAGE auto | stage N | new SEED PAIRS [WORLD [RICH_SHARE [CAMERA_MISMATCH]]]"
 last=$(( ${#rows[@]} - 1 ))
 started=$(date +%s)
@@ -28,30 +45,39 @@ for i in "${!rows[@]}"; do
     read -r previous _ <<<"${rows[$((i - 1))]}"
     args+=(--config.train.init_from="$workdir/stage$previous")
   fi
-  case "$kind" in
-    auto) data[$stage]="$workdir/stage$stage/data" ;;  # config.data.auto_prepare renders it there
-    new)
-      if [ ! -f "$workdir/stage$stage-data/dataset_info.json" ]; then
-        drjax prepare --source synthetic --backbone sgbm --data-dir "$workdir/stage$stage-data" \
-          --num-examples "$b" --height 192 --width 384 --seed "$a" --test-fraction 0.02 \
-          --world "${world:-classic}" ${mix:+--mix-fraction "$mix"} \
-          ${cameras:+--camera-mismatch "$cameras"} --overwrite
-      fi
-      data[$stage]="$workdir/stage$stage-data"
-      args+=(--config.data.dir="${data[$stage]}") ;;
-    stage)
-      data[$stage]="${data[$a]}"
-      args+=(--config.data.dir="${data[$stage]}") ;;
-  esac
+  scenes "$stage" "$kind" "$a" "$b" "$world" "$mix" "$cameras"
+  if [ "$kind" != auto ]; then args+=(--config.data.dir="${data[$stage]}"); fi
   if [ "$i" -eq "$last" ]; then args+=("$@"); fi
   drjax train "${args[@]}"
 done
-trained=$(( $(date +%s) - started ))
 read -r final _ <<<"${rows[$last]}"
+weights="$workdir/stage$final"
+soup=$("${PYTHON:-python3}" "$table" soup "$final")  # "PARTNER ALPHA SCENES..." or nothing
+if [ -n "$soup" ]; then  # the partner trains from the last stage's start, then the two are mixed
+  read -r partner alpha kind a b world mix cameras <<<"$soup"
+  read -r previous _ <<<"${rows[$((last - 1))]}"
+  scenes "$partner" "$kind" "$a" "$b" "$world" "$mix" "$cameras"
+  drjax train --config "$table:stage=$partner" --workdir "$workdir/stage$partner" \
+    --config.train.init_from="$workdir/stage$previous" --config.data.dir="${data[$partner]}"
+  drjax backbone package --workdir "$workdir/stage$partner" --out "$workdir/stage$partner-weights"
+  drjax backbone package --workdir "$workdir/stage$final" --out "$workdir/stage$final-weights" \
+    --stage "$final" --stage-config "$table:stage=$final" --wall-seconds $(( $(date +%s) - started ))
+  drjax backbone interpolate --start "$workdir/stage$partner-weights" \
+    --end "$workdir/stage$final-weights" --alpha "$alpha" --out "$workdir/soup"
+  weights="$workdir/soup"
+fi
+trained=$(( $(date +%s) - started ))
 middlebury=()
 if [ -d ../shared/data/middlebury-v2 ]; then middlebury=(--middlebury ../shared/data/middlebury-v2); fi
-drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$workdir/stage$final" \
+drjax backbone evaluate --out "$workdir/evaluation" --backbone-checkpoint "$weights" \
   "${middlebury[@]}"
-drjax backbone package --workdir "$workdir/stage$final" --out "$out" \
-  --evaluation "$workdir/evaluation/backbone_eval.json" --wall-seconds "$trained" \
-  --command "bash launch/train_backbone.sh $workdir $*"
+if [ -n "$soup" ]; then
+  drjax backbone interpolate --start "$workdir/stage$partner-weights" \
+    --end "$workdir/stage$final-weights" --alpha "$alpha" --out "$out" --stage "$final" \
+    --stage-config "$table:stage=$final" --evaluation "$workdir/evaluation/backbone_eval.json" \
+    --command "bash launch/train_backbone.sh $workdir $*"
+else
+  drjax backbone package --workdir "$workdir/stage$final" --out "$out" \
+    --evaluation "$workdir/evaluation/backbone_eval.json" --wall-seconds "$trained" \
+    --command "bash launch/train_backbone.sh $workdir $*"
+fi

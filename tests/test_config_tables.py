@@ -40,26 +40,23 @@ def test_a_config_argument_picks_a_row_and_bad_ones_are_named():
 def test_each_refiner_row_is_the_config_its_shipped_stage_recorded():
     manifest = json.loads(REFINER.read_text())
     stages = [*manifest["init_from"], manifest]
-    assert [int(stage["stage"]) for stage in stages] == list(range(1, 17))
+    assert [int(stage["stage"]) for stage in stages] == list(range(1, 18))
     for stage in stages:
         row = load_config(f"{CONFIGS}/{stage['stage_config'].removeprefix('configs/')}")
         assert _comparable(row.to_dict()) == _comparable(stage["config"]), stage["stage"]
         assert stage["steps"] == row.train.steps
     assert load_config(CONFIGS / "refiner_pretrain.py").to_dict() == load_config(
-        CONFIGS / "refiner_pretrain.py:stage=16").to_dict()  # the default row is the last
+        CONFIGS / "refiner_pretrain.py:stage=17").to_dict()  # the default row is the last
 
 
 def test_the_default_backbone_row_is_the_shipped_stage_and_candidates_are_not_shipped():
     manifest = json.loads(BACKBONE.read_text())
     shipped = load_config(CONFIGS / "backbone_synthetic.py")
     recorded = _comparable(manifest["config"])
-    # occluded_weight was added to the config after stage 20 trained; missing, it means 1.
-    assert "occluded_weight" not in recorded["train"]
-    recorded["train"]["occluded_weight"] = 1.0
     assert _comparable(shipped.to_dict()) == recorded
-    assert manifest["stage_config"] == "configs/backbone_synthetic.py:stage=20"
+    assert manifest["stage_config"] == "configs/backbone_synthetic.py:stage=21"
     named = {stage["stage"] for stage in manifest["init_from"]}
-    assert named == {str(n) for n in range(1, 20)}
+    assert named == {str(n) for n in range(1, 21)}
     occluded = load_config(CONFIGS / "backbone_synthetic.py:stage=occluded")
     per_image = load_config(CONFIGS / "backbone_synthetic.py:stage=per_image")
     assert occluded.train.occluded_weight == 3.0 and shipped.train.occluded_weight == 1.0
@@ -82,7 +79,7 @@ def test_the_flat_shipped_manifests_name_every_stage_and_its_scenes():
     from drjax.backbones import paired
 
     manifest = json.loads(BACKBONE.read_text())
-    assert paired.training_seeds(manifest) == {1, 5, 6, 7, 8, 10, 12, 14, 17, 20, 47, 53}
+    assert paired.training_seeds(manifest) == {1, 5, 6, 7, 8, 10, 12, 14, 17, 20, 47, 53, 71, 74}
     nested = {"data_seed": 53, "init_from": {"data_seed": 47, "init_from": [{"data_seed": 1}]}}
     assert paired.training_seeds(nested) == {53, 47, 1}  # packaged on top of a flat manifest
     for path in (BACKBONE, REFINER):

@@ -712,6 +712,7 @@ def test_the_last_stage_config_trains_the_shipped_architecture():
     assert manifest["steps"] == last_stage.train.steps
     assert manifest["config"]["seed"] == last_stage.seed
     assert manifest["config"]["train"]["out_of_view_weight"] == 3.0
+    # Stage 21 (seed 74, mixed with rich_long's seed 71 as the soup's start) follows stage 20.
     # Stages 20 and 19 train with the windowed soft-argmin on new scenes (seeds 53 and 47), from
     # stage 18, which trained with it on stage 17's scenes (seed 20, reshuffled); stage 17
     # trained on whole images of them, from stage 16 (seed 17).
@@ -720,7 +721,7 @@ def test_the_last_stage_config_trains_the_shipped_architecture():
     assert manifest["config"]["data"]["crop_size"] == [192, 384]
     stages = manifest["init_from"]  # a flat list, stage 1 first
     seeds = [manifest["data_seed"]] + [stage["data_seed"] for stage in reversed(stages)]
-    assert seeds[:5] == [53, 47, 20, 20, 17]
+    assert seeds[:5] == [74, 53, 47, 20, 20]
     assert all(seed != 0 for seed in seeds)  # no stage saw the demo's scenes
     # One entry per earlier shipped row of the table, in order, each naming its row.
     from_table = [f"configs/backbone_synthetic.py:stage={name}"

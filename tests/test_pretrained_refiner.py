@@ -51,6 +51,21 @@ def test_package_writes_the_latest_params_and_a_manifest(weights):
     np.testing.assert_array_equal(_head(loaded), _head(trained))
 
 
+def test_the_backbone_record_names_no_folder_of_the_machine(weights, tmp_path):
+    run, _ = weights
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    data = tmp_path / "elsewhere" / "refdata72"  # beside the run, outside the checkout
+    (copy / checkpoints.BACKBONE_RECORD_NAME).write_text(json.dumps(
+        {"checkpoint": None, "data_dir": str(data.absolute()), "name": "learned"}))
+    assert cli.main(["refiner", "package", "--workdir", str(copy), "--out",
+                     str(tmp_path / "out")]) == 0
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    # Relative to the folder holding the run, as every other path of the manifest.
+    assert manifest["backbone"] == {"checkpoint": None, "data_dir": "elsewhere/refdata72",
+                                    "name": "learned"}
+
+
 def test_fine_tuning_starts_from_the_weights_folder(weights, tmp_path):
     run, out = weights
     tiny = ("--config.train.steps=2", "--config.train.learning_rate=1e-12")

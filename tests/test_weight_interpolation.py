@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from _tiny_backbone import TINY_MODEL, write_tiny_weights
 
+from drjax import backbone_compare as paired
 from drjax import cli, weights_folder
 from drjax.backbones import learned
 
@@ -47,6 +48,16 @@ def test_the_command_writes_weights_that_load_and_name_both_ends(tmp_path, capsy
     assert record["interpolation"]["start"]["weights_hash"] == learned.weights_fingerprint(start)
     assert record["interpolation"]["end"]["weights_hash"] == learned.weights_fingerprint(end)
     assert manifest["model"] == record["model"]
+    # A soup of two fine-tunings trained on both ends' scenes: the comparisons refuse them all.
+    for folder, data_seed in ((start, 71), (end, 74)):
+        written = json.loads((folder / learned.MANIFEST_NAME).read_text())
+        written.update(data_seed=data_seed, init_from=[{"data_seed": 53}])
+        (folder / learned.MANIFEST_NAME).write_text(json.dumps(written))
+    assert cli.main(["backbone", "interpolate", "--start", str(start), "--end", str(end),
+                     "--alpha", "0.5", "--out", str(tmp_path / "soup")]) == 0
+    soup = json.loads((tmp_path / "soup" / learned.MANIFEST_NAME).read_text())
+    assert soup["interpolation"]["start"]["training_seeds"] == [53, 71]
+    assert paired.training_seeds(soup) == {53, 71, 74}
     # Another network, or an alpha outside [0, 1]: one line naming the problem.
     other = write_tiny_weights(tmp_path / "other", model={**TINY_MODEL, "refine_width": 8})
     assert cli.main(["backbone", "interpolate", "--start", str(start), "--end", str(other),

@@ -383,6 +383,7 @@ def run_compare(args) -> dict:
 
 
 def run_interpolate(args) -> pathlib.Path:
+    from drjax import backbone_compare as paired
     from drjax import weights_folder
     from drjax.backbones import learned
     from drjax.errors import InputError
@@ -407,7 +408,10 @@ def run_interpolate(args) -> pathlib.Path:
         "alpha": args.alpha,
         "start": {"weights": _weights_name(args.start),
                   "weights_hash": weights_folder.fingerprint(start_params),
-                  "stage": start_manifest.get("stage")},
+                  "stage": start_manifest.get("stage"),
+                  # END's manifest names only END's own scenes; a soup of two fine-tunings
+                  # trained on START's too, and no comparison may score on them.
+                  "training_seeds": sorted(paired.training_seeds(start_manifest))},
         "end": {"weights": _weights_name(args.end),
                 "weights_hash": weights_folder.fingerprint(end_params),
                 "stage": end_manifest.get("stage"), "steps": end_manifest.get("steps")}}

@@ -31,12 +31,14 @@ USED = {
     "demo": (0,),
     "validation (backbone stages)": (3, 4),
     "backbone training data": (1, 5, 6, 7, 8, 10, 12, 14, 17, 20, 47, 53),
-    "refiner training data": (2, 11, 13, 15, 16, 18, 19, 42, 48, 60),
+    "refiner training data": (2, 11, 13, 15, 16, 18, 19, 42, 48, 60, 72),
     "backbone and refiner comparisons": (*range(21, 47), 49, 50, 51, 52, 55, 58, 59, 61, 62),
     "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_world)": (70,),
-    "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_long)": (71,),
+    "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_long; half of "
+    "the shipped stage 21)": (71,),
     "backbone training data, 70 % classic (configs/backbone_synthetic.py:stage=rich_refresh)": (73,),
-    "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_even)": (74,),
+    "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_even; the "
+    "other half of stage 21)": (74,),
     "validation of rich-world backbones (80: rich world, 81-83: classic world)": (80, 81, 82, 83),
     "transfer to foreign backbones (drjax.benchmarks.transfer)": (90, 91, 92),
 }

@@ -79,7 +79,8 @@ def package(workdir, out_dir, *, extra: dict | None = None, step: int | None = N
     its config, the backbone it was trained on (backbone.json) and `extra` in the manifest
     (with extra["init_from"], the stages it was fine-tuned from, nested or a flat list, also
     total_steps). Absolute paths in the manifest's provenance are written relative
-    (weights_folder.portable); the backbone record keeps its path, which `drjax infer` loads."""
+    (weights_folder.portable); the backbone record keeps its checkpoint's path, which `drjax
+    infer` loads (its data_dir, provenance only, is written relative too)."""
     saved = checkpoints.read_config(workdir)
     if configuration.task_name(saved) != "refiner":
         raise CheckpointError(f"{workdir}: holds a checkpoint of task "
@@ -95,6 +96,9 @@ def package(workdir, out_dir, *, extra: dict | None = None, step: int | None = N
         manifest["total_steps"] = step + previous  # every stage's steps
     run_area = pathlib.Path(workdir).absolute().parent
     backbone = manifest.pop("backbone")  # kept as recorded: `drjax infer` loads it from there
+    if backbone and backbone.get("data_dir"):  # only where it was trained: no machine folder
+        backbone = {**backbone, "data_dir": weights_folder.portable(backbone["data_dir"],
+                                                                    run_area=run_area)}
     return weights_folder.write(out_dir, params, {
         "backbone": backbone, **weights_folder.portable(manifest, run_area=run_area)})
 
