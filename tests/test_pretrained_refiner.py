@@ -44,6 +44,7 @@ def test_package_writes_the_latest_params_and_a_manifest(weights):
     assert manifest["model"]["features"] == [8, 16]
     assert manifest["steps"] == 6 and manifest["made_by"] == "made by the test"
     assert manifest["train_wall_seconds"] == 1.5
+    assert manifest["data_seed"] == load_config("configs/smoke.py").seed  # no data set: config's
     trained, _ = checkpoints.restore_params(run)
     assert manifest["num_parameters"] == sum(np.size(v) for v in jax.tree.leaves(trained))
     config = load_config("configs/smoke.py")
@@ -102,6 +103,7 @@ def test_a_packaged_fine_tuned_run_records_the_stage_it_started_from(weights, tm
     assert previous["from"] == copy.name
     assert previous["made_by"] == "made by the test"
     assert previous["steps"] == 6
+    assert previous["data_seed"] == load_config("configs/smoke.py").seed  # the stage's scenes
     assert stage2["total_steps"] == 8 == pretrained.training_steps(stage2)
     from_run = json.loads((tmp_path / "from_run_weights" / "manifest.json").read_text())
     (previous,) = from_run["init_from"]

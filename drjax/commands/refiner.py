@@ -39,6 +39,8 @@ def run_package(args) -> pathlib.Path:
         "data": {key: info.get(key) for key in ("source", "num_examples", "seed", "image_shape",
                                                "backbone", "backbone_checkpoint")
                  if key in info} or config.data.auto_prepare.to_dict(),
+        # The scenes' seed, as `drjax backbone package` records it: comparisons refuse it.
+        "data_seed": info.get("seed") if info.get("seed") is not None else config.seed,
         "machine": _machine(),
         "train_wall_seconds": args.wall_seconds,
         # With --step, the final metrics are of a later step than the weights.
@@ -72,6 +74,7 @@ def _init_from_record(init_from: str, workdir=None) -> dict:
             return None
         folder = None if saved else pretrained.resolve(init_from)
         return {"from": init_from, **manifest,
+                "data_seed": manifest.get("data_seed", (manifest.get("data") or {}).get("seed")),
                 "total_steps": manifest.get("total_steps") or manifest.get("steps"),
                 # The folder's weights now are the ones recorded only when the record is read
                 # from it (not from the manifest a run saved when it started).
