@@ -39,6 +39,18 @@ def test_the_budget_is_the_first_step_whose_last_quarter_gained_under_one_percen
         paper_report.choose_budget([100], [1.0])
 
 
+def test_a_curve_that_sits_flat_before_it_falls_is_not_converged_at_its_start():
+    # The shape of M's first 8000-step curve (docs/RESULTS.md): flat to 4000, then falling as
+    # the learning rate decays. Every quarter up to 4000 gained < 1 %, but only from 6000 on is
+    # the error within 1 % of the lowest (2.125 * 1.01 = 2.146).
+    steps = list(range(500, 8001, 500))
+    errors = [2.181, 2.184, 2.179, 2.181, 2.168, 2.166, 2.174, 2.169, 2.151, 2.149, 2.147, 2.143,
+              2.143, 2.126, 2.128, 2.125]
+    curve = paper_report.choose_budget(steps, errors)
+    assert curve["quarter_gain"]["1000"] < 0.01  # the last-quarter test alone would stop here
+    assert curve["budget"] == 6000 and curve["converged"]
+
+
 def test_arm_metrics_are_the_mean_and_standard_error_over_training_seeds():
     result = paper_report.arm_metrics([rows([1.0, 3.0]), rows([3.0, 5.0])])
     # Seed means 2 and 4: mean 3, SE = std(ddof=1) / sqrt(2) = sqrt(2) / sqrt(2) = 1.

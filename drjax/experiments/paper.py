@@ -352,7 +352,7 @@ class Paper:
         from drjax.data import pipeline
 
         validation = self.validation(seeds.BUDGET_VALIDATION_SEED)
-        steps, errors = [], []
+        steps, errors, backbone_error = [], [], None
         for step in checkpoints.kept_steps(workdir):
             params, saved = checkpoints.restore_params(workdir, step=step)
             result = evaluate.evaluate(loading.build_model(saved), params,
@@ -360,7 +360,9 @@ class Paper:
                                        max_depth=self.max_depth, progress=self.progress)
             steps.append(int(step))
             errors.append(float(result.summary["refined"]["depth_error"]))
+            backbone_error = float(result.summary["backbone"]["depth_error"])
         curve = paper_report.choose_budget(steps, errors)
+        curve["backbone_depth_error"] = backbone_error  # the same pairs without DR
         curve["validation"] = {"seed": seeds.BUDGET_VALIDATION_SEED,
                                "pairs": self.sizes.validation_pairs}
         evaluate.write_json(path, curve)

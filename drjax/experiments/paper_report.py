@@ -34,23 +34,32 @@ START, END = "<!-- drjax experiment paper: start -->", "<!-- drjax experiment pa
 def choose_budget(steps: Sequence[int], errors: Sequence[float], *,
                   quarter_gain: float = QUARTER_GAIN) -> dict[str, Any]:
     """The first checkpointed step B at which the last quarter of the steps (3B/4 to B) lowered
-    the validation depth error by less than `quarter_gain` (relative); the last step when none
-    does ("converged" False). errors: metres at `steps`, interpolated linearly at 3B/4."""
+    the validation depth error by less than `quarter_gain` (relative) and B's error is within
+    `quarter_gain` of the curve's lowest; the last step when none is ("converged" False).
+    errors: metres at `steps`, interpolated linearly at 3B/4.
+
+    The second condition is there because a curve can sit flat before it falls: M's first
+    8000-step curve on the stage-21 backbone gained under 1 % in every quarter up to step 4000
+    and fell only as the learning rate decayed, so the last-quarter test alone chose step 1000,
+    where the refiner had not moved (docs/RESULTS.md, "The first budget curve")."""
     steps = [int(s) for s in steps]
     errors = [float(e) for e in errors]
     if len(steps) < 2:
         raise ValueError(f"the budget curve needs at least 2 checkpoints, got {len(steps)}")
+    lowest = min(errors)
     budget, converged, gains = steps[-1], False, {}
     for step, error in zip(steps, errors, strict=True):
         if 0.75 * step < steps[0]:
             continue
         before = float(np.interp(0.75 * step, steps, errors))
         gains[step] = (before - error) / before if before > 0 else 0.0
-        if not converged and gains[step] < quarter_gain:
+        near_lowest = error <= lowest * (1.0 + quarter_gain)
+        if not converged and gains[step] < quarter_gain and near_lowest:
             budget, converged = step, True
     return {"steps": steps, "depth_error": errors, "budget": budget, "converged": converged,
             "quarter_gain": {str(k): v for k, v in gains.items()},
-            "rule": f"first step whose last quarter gained < {100 * quarter_gain:g} %"}
+            "rule": f"first step whose last quarter gained < {100 * quarter_gain:g} % and whose "
+                    f"error is within {100 * quarter_gain:g} % of the curve's lowest"}
 
 
 def _counted(rows) -> dict[str, Mapping[str, Any]]:
@@ -224,7 +233,9 @@ def _budget_lines(curve) -> list[str]:
             f"{'met' if curve['converged'] else 'not met by the longest run'}), validation seed "
             f"{curve['validation']['seed']}, {curve['validation']['pairs']} pairs:", "",
             f"| step | {steps} |", "|---" * (len(curve["steps"]) + 1) + "|",
-            f"| depth error (m) | {errors} |", ""]
+            f"| depth error (m) | {errors} |", "",
+            *([f"The backbone alone on the same pairs: {curve['backbone_depth_error']:.3f} m.", ""]
+              if curve.get("backbone_depth_error") is not None else [])]
 
 
 def _rate_lines(choice) -> list[str]:
