@@ -164,6 +164,20 @@ def test_a_run_folder_of_another_recipe_is_refused_naming_the_difference(tmp_pat
     assert str(tmp_path) in text and "config_hash" not in text
 
 
+def test_every_refiner_arm_trains_a_group_normalised_unet_and_one_step_does_not_need_it():
+    setup = paper.Paper(out="unused")
+    for arm, mode in paper.REFINER_MODES.items():
+        config = setup.refiner_config(mode, seed=0, steps=100, data_dir="")
+        assert config.model.normalization == "group", arm
+        assert config.model.mode == mode
+    # The recipe's hash moves with it, so a run folder of the old recipe is refused, not mixed in.
+    old = setup.refiner_config("multiplicative", seed=0, steps=100, data_dir="",
+                               extra=["model.normalization=none"])
+    assert paper.config_hash(old) != paper.config_hash(config)
+    # The shipped refiner's network (configs/synthetic_paper.py itself) keeps its own.
+    assert paper._common.load_config(paper.REFINER_CONFIG).model.normalization == "none"
+
+
 # --- the quick mode end to end ------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,8 @@
 """The paper's comparisons on a sealed test set: `drjax experiment paper --out DIR`.
 
-One recipe (configs/synthetic_paper.py, the paper's network, with the schedule of the shipped
-refiner's first stage: RECIPE_OVERRIDES), five arms, all on one learned backbone (its weights
-hash recorded):
+One recipe (configs/synthetic_paper.py, the paper's network with GroupNorm in its U-Net, and
+the schedule of the shipped refiner's first stage: RECIPE_OVERRIDES), five arms, all on one
+learned backbone (its weights hash recorded):
 - M: the paper's refiner (multiplicative residual; inputs Z_a, I_l, I_r warped; no clamp);
 - A: the paper's naive additive, Z = Z_a + f with f in metres (model.mode "additive_naive");
 - A_s: drjax's calibration-equivariant additive (model.mode "additive");
@@ -50,8 +50,11 @@ ARMS = ("M", "A", "A_s", "O", "O+M")
 REFINER_MODES = {"M": "multiplicative", "A": "additive_naive", "A_s": "additive",
                  "O+M": "multiplicative"}
 REFINER_CONFIG = "synthetic_paper"
-# The schedule of configs/refiner_pretrain.py's first stage (the shipped refiner's start).
-RECIPE_OVERRIDES = ("train.warmup_steps=100", "train.log_every=50", "train.checkpoint_every=250")
+# The schedule of configs/refiner_pretrain.py's first stage (the shipped refiner's start), and
+# GroupNorm in the U-Net: without it M from random weights gained 3.4 % in 8000 steps on the
+# stage-21 backbone, with it 7.1 % in 1000 (validation seed 100; docs/RESULTS.md, "Normalisation").
+RECIPE_OVERRIDES = ("train.warmup_steps=100", "train.log_every=50", "train.checkpoint_every=250",
+                    "model.normalization=group")
 ONE_STEP_LEARNING_RATES = (3e-5, 1e-4, 3e-4)
 OTHER_CAMERA = {"focal": 1000.0, "baseline": 0.25}
 RECORDS_NAME = "paper_runs"  # DOCS/paper_runs: the committed records (--publish's default)
