@@ -12,7 +12,7 @@ from _tiny_backbone import write_tiny_weights
 
 from drjax import cli, evaluate
 from drjax.errors import ConfigError, InputError
-from drjax.experiments import analysis, paper, paper_report
+from drjax.experiments import _common, analysis, paper, paper_report
 from drjax.models import build_model
 
 
@@ -164,7 +164,7 @@ def test_a_run_folder_of_another_recipe_is_refused_naming_the_difference(tmp_pat
     assert str(tmp_path) in text and "config_hash" not in text
 
 
-def test_every_refiner_arm_trains_a_group_normalised_unet_and_one_step_does_not_need_it():
+def test_every_refiner_arm_trains_a_group_normalised_unet_and_the_shipped_network_keeps_none():
     setup = paper.Paper(out="unused")
     for arm, mode in paper.REFINER_MODES.items():
         config = setup.refiner_config(mode, seed=0, steps=100, data_dir="")
@@ -175,7 +175,7 @@ def test_every_refiner_arm_trains_a_group_normalised_unet_and_one_step_does_not_
                                extra=["model.normalization=none"])
     assert paper.config_hash(old) != paper.config_hash(config)
     # The shipped refiner's network (configs/synthetic_paper.py itself) keeps its own.
-    assert paper._common.load_config(paper.REFINER_CONFIG).model.normalization == "none"
+    assert _common.load_config(paper.REFINER_CONFIG).model.normalization == "none"
 
 
 # --- the quick mode end to end ------------------------------------------------------------------
