@@ -43,6 +43,20 @@ def dump_stacks_on_sigusr1() -> bool:
     return True
 
 
+def stop_like_ctrl_c_on_sigterm() -> bool:
+    """SIGTERM (`kill PID`, a scheduler's stop) ends a drjax command the way Ctrl-C does: its
+    `finally` blocks run (a paper run keeps the time it trained in run.json; the default
+    handler would drop it) and it exits 130 with one line. False off the main thread."""
+    def stop(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    try:
+        signal.signal(signal.SIGTERM, stop)
+    except (AttributeError, ValueError):  # no SIGTERM here, or not the main thread
+        return False
+    return True
+
+
 def _load(name: str):
     try:
         return importlib.import_module(f"drjax.commands.{name}")
@@ -84,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     args.config_overrides = extra
     dump_stacks_on_sigusr1()
+    stop_like_ctrl_c_on_sigterm()
     from drjax import write_faults
 
     # Without --debug, a library thread's traceback (Orbax's save threads log each failure)

@@ -451,6 +451,21 @@ def test_sigusr1_prints_every_thread_stack_and_the_command_goes_on():
     assert 'line 4 in <module>' in done.stderr and "threading.py" in done.stderr, done.stderr
 
 
+def test_sigterm_runs_the_finally_blocks_and_exits_like_ctrl_c():
+    code = ("import os, signal, time; from drjax import cli\n"
+            "assert cli.stop_like_ctrl_c_on_sigterm()\n"
+            "try:\n"
+            "    os.kill(os.getpid(), signal.SIGTERM); time.sleep(5); print('slept')\n"
+            "except KeyboardInterrupt:\n"
+            "    print('interrupted')\n"
+            "finally:\n"
+            "    print('finally ran')")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["interrupted", "finally", "ran"], done.stdout
+
+
 def test_second_drjax_train_on_a_busy_workdir_is_refused_and_the_first_is_untouched(
         lone, data_dir, tmp_path):
     workdir = tmp_path / "run"
