@@ -192,6 +192,29 @@ def quick(tmp_path_factory):
             "report": json.loads((root / "out" / "paper_comparisons.json").read_text())}
 
 
+def test_a_comparison_is_precise_enough_when_its_interval_is_within_two_percent_of_the_backbone():
+    comparison = {"ci95": [-0.10, -0.02]}  # half-width 0.04 m
+    assert paper_report.precision(comparison, 2.0) == {"ci95_half_width_fraction":
+                                                       pytest.approx(0.02), "precise": True}
+    assert paper_report.precision(comparison, 1.0)["precise"] is False
+    # In the report: one image set, M 0.3 below A on average with a wide spread, backbone 2 m.
+    backbone = rows([2.0] * 4)
+    wide = paper_report.comparisons_json(
+        sealed={"seeds": [1000], "pairs": 4}, backbone_rows=backbone,
+        arms={arm: {"rows": [rows(values)], "training_seeds": [0], "steps": 1,
+                    "wall_seconds": 1.0}
+              for arm, values in (("M", [1.0, 2.4, 1.0, 2.4]), ("A", [2.0, 2.0, 2.0, 2.0]))})
+    result = wide["comparisons"]["M vs A"]
+    assert result["difference"] == pytest.approx(-0.3)
+    assert result["ci95_half_width_fraction"] > paper_report.PRECISION
+    assert result["precise"] is False
+    details = {"command": "drjax experiment paper", "machine": "test", "quick": False,
+               "budget": None, "learning_rate": None, "seeds": {"training": 110,
+                                                                 "validation": [100]},
+               "backbone_weights": "0"}
+    assert "**Not met** by M vs A" in paper_report.markdown(wide, details)
+
+
 def numbers(tree):
     if isinstance(tree, dict):
         return [v for value in tree.values() for v in numbers(value)]
@@ -214,8 +237,10 @@ def test_quick_mode_writes_the_json_with_exactly_the_issue_keys(quick):
     assert set(report["backbone"]) == {"metrics"}
     assert set(report["comparisons"]) == {"M vs A", "M vs A_s", "M vs O", "O+M vs O"}
     for comparison in report["comparisons"].values():
-        assert set(comparison) == {"metric", "difference", "se", "ci95", "verdict"}
+        assert set(comparison) == {"metric", "difference", "se", "ci95", "verdict",
+                                   "ci95_half_width_fraction", "precise"}
         assert comparison["verdict"] in paper_report.VERDICTS
+        assert isinstance(comparison.pop("precise"), bool)
         low, high = comparison["ci95"]
         assert low <= comparison["difference"] <= high
         del comparison["verdict"], comparison["metric"]
@@ -355,7 +380,7 @@ def test_an_unfinished_grid_says_not_run_yet(quick, recorded, tmp_path, monkeypa
     assert report["arms"]["A"]["training_seeds"] == [0] and "O+M" not in report["arms"]
     text = (out / "PAPER.md").read_text()
     assert "| O+M (not run yet: seeds 0, 1) |" in text and "seed 1 not run yet" in text
-    assert "| O+M vs O: " in text and "| not run yet | | not run yet |" in text
+    assert "| O+M vs O: " in text and "| not run yet | | | not run yet |" in text
     assert "**The grid is not finished**" in text
 
 

@@ -28,6 +28,9 @@ COMPARISONS = (
     ("O+M vs O", "O+M", "O", "Table 3: DR still helps a backbone fine-tuned on depth"),
 )
 QUARTER_GAIN = 0.01
+# The issue's precision: a comparison's 95 % interval no wider than +-2 % of the backbone's
+# depth error (the paper's Table 4 gaps are 1.9-5.8 points), else add seeds or sealed pairs.
+PRECISION = 0.02
 START, END = "<!-- drjax experiment paper: start -->", "<!-- drjax experiment paper: end -->"
 
 
@@ -127,6 +130,14 @@ def compare(x_rows, y_rows, *, metric: str = "depth_error") -> dict[str, Any]:
             "verdict": verdict(ci95)}
 
 
+def precision(comparison: Mapping[str, Any], reference: float) -> dict[str, Any]:
+    """The comparison's 95 % half-width as a fraction of `reference` (the backbone's mean
+    depth error, m) and whether it meets PRECISION: {"ci95_half_width_fraction", "precise"}."""
+    low, high = comparison["ci95"]
+    fraction = 0.5 * (high - low) / reference
+    return {"ci95_half_width_fraction": float(fraction), "precise": bool(fraction <= PRECISION)}
+
+
 def backbone_metrics(rows) -> dict[str, dict[str, float]]:
     """The backbone's {"mean", "se"} per metric on its images (SE over images)."""
     return arm_metrics([rows])
@@ -144,10 +155,13 @@ def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[
     out_arms = {name: {"training_seeds": list(arm["training_seeds"]), "steps": int(arm["steps"]),
                        "wall_seconds": float(arm["wall_seconds"]),
                        "metrics": arm_metrics(arm["rows"])} for name, arm in arms.items()}
+    base = backbone_metrics(backbone_rows)
     comparisons = {name: compare(arms[x]["rows"], arms[y]["rows"])
                    for name, x, y, _ in COMPARISONS if x in arms and y in arms}
+    for comparison in comparisons.values():
+        comparison.update(precision(comparison, base["depth_error"]["mean"]))
     report = {"sealed": {"seeds": list(sealed["seeds"]), "pairs": int(sealed["pairs"])},
-              "backbone": {"metrics": backbone_metrics(backbone_rows)},
+              "backbone": {"metrics": base},
               "arms": out_arms, "comparisons": comparisons}
     missing = {arm: [int(s) for s in seeds] for arm, seeds in (missing or {}).items() if seeds}
     if missing:
@@ -204,16 +218,24 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
         lines += ["", "**The grid is not finished**: " + "; ".join(
             f"{arm} seed{'s' if len(s) > 1 else ''} {', '.join(map(str, s))}"
             for arm, s in not_run.items()) + f" {NOT_RUN} (their rows and comparisons say so)."]
-    lines += ["", "| Claim | X − Y depth error (m) | 95 % interval | verdict |",
-              "|---|---|---|---|"]
+    lines += ["", "| Claim | X − Y depth error (m) | 95 % interval | ± of backbone | verdict |",
+              "|---|---|---|---|---|"]
     claims = {name: claim for name, _, _, claim in COMPARISONS}
     for name, _, _, _ in COMPARISONS:
         c = report["comparisons"].get(name)
         if c is None:
-            lines.append(f"| {name}: {claims[name]} | {NOT_RUN} | | {NOT_RUN} |")
+            lines.append(f"| {name}: {claims[name]} | {NOT_RUN} | | | {NOT_RUN} |")
             continue
+        width = c.get("ci95_half_width_fraction")
+        shown = "" if width is None else f"±{100 * width:.1f} %"
         lines.append(f"| {name}: {claims[name]} | {c['difference']:+.3f} ± {c['se']:.3f} | "
-                     f"[{c['ci95'][0]:+.3f}, {c['ci95'][1]:+.3f}] | {c['verdict']} |")
+                     f"[{c['ci95'][0]:+.3f}, {c['ci95'][1]:+.3f}] | {shown} | {c['verdict']} |")
+    wide = [name for name, c in report["comparisons"].items() if c.get("precise") is False]
+    if report["comparisons"]:
+        lines += ["", f"Precision target: every 95 % interval within ±{100 * PRECISION:.0f} % of "
+                  "the backbone's depth error. " + (
+                      "Met by every comparison above." if not wide else
+                      f"**Not met** by {', '.join(wide)}: add training seeds or sealed pairs.")]
     if "M" in report["arms"]:
         change = evaluate.relative_change(base["depth_error"]["mean"],
                                           report["arms"]["M"]["metrics"]["depth_error"]["mean"])
