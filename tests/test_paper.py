@@ -405,3 +405,38 @@ def test_the_old_module_name_is_an_alias_of_the_renamed_one():
     from drjax.experiments.default import Setup
 
     assert default is embedded and Setup is embedded.Setup
+
+
+@pytest.mark.slow
+def test_learning_rate_candidates_are_recorded_one_by_one_so_a_killed_choice_resumes(
+        quick, tmp_path, monkeypatch, capsys):
+    import dataclasses
+
+    monkeypatch.setattr(paper, "QUICK", dataclasses.replace(paper.QUICK,
+                                                            learning_rates=(1e-4, 3e-4)))
+    trained, real_train = [], _common.train
+
+    def killed_at_the_second_candidate(config, workdir, *args, **kwargs):
+        trained.append(str(workdir))
+        if "O_lr0.0003" in str(workdir):
+            raise KeyboardInterrupt  # the session ends while the second candidate trains
+        return real_train(config, workdir, *args, **kwargs)
+
+    monkeypatch.setattr(_common, "train", killed_at_the_second_candidate)
+    records = tmp_path / "records"
+    assert cli.main(fresh(quick, records, tmp_path / "first", "--runs", "O:0")) == 130
+    first = json.loads((records / "O" / "lr0.0001" / "validation.json").read_text())
+    assert math.isfinite(first["depth_error"])
+    assert not (records / "O" / "lr0.0003").exists()
+    assert not (records / "O" / "learning_rate.json").exists()
+
+    trained.clear()
+    monkeypatch.setattr(_common, "train", lambda config, workdir, *a, **k: (
+        trained.append(str(workdir)), real_train(config, workdir, *a, **k))[1])
+    assert cli.main(fresh(quick, records, tmp_path / "next-session", "--runs", "O:0")) == 0
+    # The next session trains the second candidate, and the first only again if it won (O:0 is
+    # seed 0 of the chosen rate, and its weights did not survive the session).
+    choice = json.loads((records / "O" / "learning_rate.json").read_text())
+    assert choice["metrics"]["0.0001"] == pytest.approx(first)
+    assert any("O_lr0.0003" in path for path in trained)
+    assert any("O_lr0.0001" in path for path in trained) == (choice["chosen"] == 1e-4)

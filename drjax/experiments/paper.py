@@ -25,7 +25,9 @@ Records (RECORDS, by default DOCS/paper_runs with --publish, or --records DIR): 
 portable, committed result of every finished run, so that the grid can be spread over sessions
 that keep nothing but the git repository: budget/ (curve.json, recipe.json, run.json),
 backbone/ (the backbone alone on the sealed set), <arm>/seed<k>/ (recipe.json, run.json,
-sealed.json: its per-image sealed scores as columns), O/learning_rate.json, M/figures.json.
+sealed.json: its per-image sealed scores as columns), O/lr<rate>/ (each learning-rate
+candidate's validation.json, so the choice can be spread over sessions), O/learning_rate.json,
+M/figures.json.
 A run whose record exists is skipped (a record of another recipe or backbone is refused, naming
 the difference); `--runs M:0,A:1` trains only those runs; the tables cover the whole grid, a
 missing (arm, seed) stated as "not run yet".
@@ -416,13 +418,8 @@ class Paper:
         if known is not None:
             self._record_rate(known)
             return float(known["chosen"]), known
-        scores = {}
-        for rate in self.sizes.learning_rates:
-            workdir = self.one_step_run(0, steps, rate, f"O_lr{rate:g}")
-            validation = self.validation(seeds.LEARNING_RATE_VALIDATION_SEED, str(workdir),
-                                         tag=f"-O-lr{rate:g}")
-            scores[f"{rate:g}"] = backbone_scores(validation, self.max_depth,
-                                                  self.progress).summary["backbone"]
+        scores = {f"{rate:g}": self.candidate_score(steps, rate)
+                  for rate in self.sizes.learning_rates}
         chosen = min(self.sizes.learning_rates, key=lambda r: scores[f"{r:g}"]["depth_error"])
         choice = {"chosen": chosen, "steps": steps, "backbone_weights": self.weights(),
                   "candidates": list(self.sizes.learning_rates),
@@ -432,6 +429,27 @@ class Paper:
         evaluate.write_json(path, choice)
         self._record_rate(choice)
         return chosen, choice
+
+    def candidate_score(self, steps: int, rate: float) -> dict[str, float]:
+        """O's validation scores (the fine-tuned backbone's summary) at learning rate `rate`,
+        training seed 0: from its record (RECORDS/O/lr<rate>/), so that the candidates can be
+        spread over sessions, else trained, scored and recorded."""
+        validation = {"seed": seeds.LEARNING_RATE_VALIDATION_SEED,
+                      "pairs": self.sizes.validation_pairs, "max_depth": float(self.max_depth)}
+        recipe = {**_plain(self.recipe(self.one_step_config(0, steps, rate, data_dir=""),
+                                       arm="O", seed=0, learning_rate=rate)),
+                  "validation": validation}
+        record = None if self.records is None else self.records / "O" / f"lr{rate:g}"
+        if record is not None and read_record(record, recipe) is not None:
+            return json.loads((record / "validation.json").read_text())
+        workdir = self.one_step_run(0, steps, rate, f"O_lr{rate:g}")
+        data = self.validation(seeds.LEARNING_RATE_VALIDATION_SEED, str(workdir),
+                               tag=f"-O-lr{rate:g}")
+        score = backbone_scores(data, self.max_depth, self.progress).summary["backbone"]
+        if record is not None:
+            write_record(record, recipe=recipe, run_dir=workdir.parent, paper=self,
+                         files={"validation.json": score})
+        return score
 
     def _record_rate(self, choice: dict[str, Any]) -> None:
         if self.records is not None and not (self.records / "O" / "learning_rate.json"
