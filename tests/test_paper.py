@@ -64,11 +64,19 @@ def test_a_comparison_is_the_paired_difference_with_image_and_seed_noise():
     y = [rows([2.0, 3.0, 4.0, 5.0]), rows([2.0, 3.0, 4.0, 5.0])]
     result = paper_report.compare(x, y)
     # Every image: X's seed mean is 0.9 below Y's; the seeds differ by 0.2 (SE 0.1), the images
-    # not at all.
+    # not at all. Two seeds give that SE one degree of freedom: t(0.975, 1) = 12.706.
     assert result["difference"] == pytest.approx(-0.9)
-    assert result["se"] == pytest.approx(0.1)
-    assert result["ci95"] == pytest.approx([-0.9 - 0.196, -0.9 + 0.196])
-    assert result["verdict"] == "reproduces" and result["metric"] == "depth_error"
+    assert result["se"] == pytest.approx(0.1) and result["dof"] == pytest.approx(1.0)
+    assert result["ci95"] == pytest.approx([-0.9 - 1.2706, -0.9 + 1.2706], abs=1e-4)
+    assert result["verdict"] == "undecided at this budget" and result["metric"] == "depth_error"
+    # Seeds that agree, images that vary: per-image differences -1, -1, -1, -1.2 (SE 0.05,
+    # 3 degrees of freedom, t = 3.182).
+    x = [rows([1.0, 2.0, 3.0, 4.0])] * 2
+    y = [rows([2.0, 3.0, 4.0, 5.2])] * 2
+    result = paper_report.compare(x, y)
+    assert result["difference"] == pytest.approx(-1.05) and result["dof"] == pytest.approx(3.0)
+    assert result["ci95"] == pytest.approx([-1.05 - 0.1591, -1.05 + 0.1591], abs=1e-4)
+    assert result["verdict"] == "reproduces"
     assert paper_report.compare(y, x)["verdict"] == "does not reproduce"
     noisy = paper_report.compare([rows([1.0, 5.0, 1.0, 5.0])], [rows([3.0, 3.0, 3.0, 3.0])])
     assert noisy["difference"] == 0.0 and noisy["verdict"] == "undecided at this budget"
@@ -238,7 +246,7 @@ def test_quick_mode_writes_the_json_with_exactly_the_issue_keys(quick):
     assert set(report["comparisons"]) == {"M vs A", "M vs A_s", "M vs O", "O+M vs O"}
     for comparison in report["comparisons"].values():
         assert set(comparison) == {"metric", "difference", "se", "ci95", "verdict",
-                                   "ci95_half_width_fraction", "precise"}
+                                   "ci95_half_width_fraction", "precise", "dof"}
         assert comparison["verdict"] in paper_report.VERDICTS
         assert isinstance(comparison.pop("precise"), bool)
         low, high = comparison["ci95"]

@@ -13,6 +13,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import scipy.stats
 
 from drjax import evaluate
 
@@ -114,7 +115,8 @@ def verdict(ci95: Sequence[float]) -> str:
 def compare(x_rows, y_rows, *, metric: str = "depth_error") -> dict[str, Any]:
     """Arm X minus arm Y on the images both scored: per image, each arm's mean over its
     training seeds. The standard error adds the images' (paired differences) and the training
-    seeds' (the spread of the seed-by-seed differences, when both arms have >= 2 seeds)."""
+    seeds' (the spread of the seed-by-seed differences, when both arms have >= 2 seeds); the
+    95 % interval is Student's t at their Welch-Satterthwaite degrees of freedom ("dof")."""
     ids = _common_ids(x_rows, y_rows)
     if len(ids) < 2:
         raise ValueError(f"a comparison needs at least 2 common images, got {len(ids)}")
@@ -125,9 +127,23 @@ def compare(x_rows, y_rows, *, metric: str = "depth_error") -> dict[str, Any]:
     by_seed = (x[:paired] - y[:paired]).mean(axis=1)
     se_seeds = by_seed.std(ddof=1) / math.sqrt(paired) if paired >= 2 else 0.0
     difference, se = float(per_image.mean()), float(math.hypot(se_images, se_seeds))
-    ci95 = [difference - 1.96 * se, difference + 1.96 * se]
+    dof = degrees_of_freedom(se_images, len(ids) - 1, se_seeds, paired - 1)
+    half = float(scipy.stats.t.ppf(0.975, dof)) * se
+    ci95 = [difference - half, difference + half]
     return {"metric": metric, "difference": difference, "se": se, "ci95": ci95,
-            "verdict": verdict(ci95)}
+            "verdict": verdict(ci95), "dof": dof}
+
+
+def degrees_of_freedom(se_a: float, dof_a: int, se_b: float, dof_b: int) -> float:
+    """Welch-Satterthwaite degrees of freedom of the sum of two independent variance estimates
+    se_a^2 (dof_a) and se_b^2 (dof_b): with two training seeds the seeds' share has one degree
+    of freedom, so a 95 % interval is up to 12.7 standard errors wide, not 1.96."""
+    a, b = se_a ** 2, se_b ** 2
+    if b == 0.0 or dof_b < 1:
+        return float(max(dof_a, 1))
+    if a == 0.0 or dof_a < 1:
+        return float(dof_b)
+    return float((a + b) ** 2 / (a ** 2 / dof_a + b ** 2 / dof_b))
 
 
 def precision(comparison: Mapping[str, Any], reference: float) -> dict[str, Any]:
