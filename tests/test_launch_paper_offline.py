@@ -27,17 +27,18 @@ def test_start_wait_pack_brings_back_the_records_of_the_runs_asked_for(tmp_path)
     env = {**os.environ, "PAPER_RECORDS": str(tmp_path / "records"),
            "PATH": f"{pathlib.Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     out = tmp_path / "out"
-    started = script("start", str(tmp_path / "wheels"), str(out), "M:0", "--quick",
+    started = script("start", str(tmp_path / "wheels"), str(out), "budget", "--quick",
                      "--height", "48", "--width", "96", "--backbone-checkpoint", str(weights),
                      env=env)
-    assert "started: --runs M:0" in started
+    assert "started: --runs budget" in started
     assert "finished" in script("wait", str(out), "500", env=env)
     assert "packed" in script("pack", str(out), env=env)
     with tarfile.open(out / "paper_runs.tgz") as archive:
         archive.extractall(tmp_path / "home", filter="data")
-    run = json.loads((tmp_path / "home" / "paper_runs" / "M" / "seed0" / "run.json").read_text())
+    budget = tmp_path / "home" / "paper_runs" / "budget"
+    run = json.loads((budget / "run.json").read_text())
     assert run["steps"] >= 1 and run["quick"] and run["wall_seconds"] > 0
-    assert (tmp_path / "home" / "paper_runs" / "budget" / "curve.json").is_file()
-    assert not (tmp_path / "home" / "paper_runs" / "A").exists()  # only the runs asked for
+    assert json.loads((budget / "curve.json").read_text())["budget"] >= 1
+    assert not (tmp_path / "home" / "paper_runs" / "M").exists()  # only the runs asked for
     assert "usage" in subprocess.run(["bash", "launch/paper_offline.sh"], cwd=REPO,
                                      capture_output=True, text=True).stderr
