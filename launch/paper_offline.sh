@@ -22,11 +22,13 @@ case "$verb" in
   start)
     wheels=${2:?WHEELS}; out=${3:?OUT}; runs=${4:?RUNS}; shift 4
     mkdir -p "$out"
-    # Only what the machine lacks, from the folder alone; drjax itself runs from this checkout.
+    # Only what the machine lacks, from the folder alone, into OUT/site (the machine's own
+    # environment may be read-only); drjax itself runs from this checkout.
     shopt -s nullglob
     found=("$wheels"/*.whl)
-    [ ${#found[@]} -eq 0 ] || python3 -m pip install --quiet --no-index --no-deps "${found[@]}"
-    export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
+    [ ${#found[@]} -eq 0 ] || python3 -m pip install --quiet --no-index --no-deps \
+      --target "$out/site" "${found[@]}"
+    export PYTHONPATH="$PWD:$(cd "$out" && pwd)/site${PYTHONPATH:+:$PYTHONPATH}"
     [ -d "$out/records" ] || cp -r "${PAPER_RECORDS:-docs/learned/paper_runs}" "$out/records"
     python3 -c "import jax; print('jax', jax.__version__, jax.devices())" | tee "$out/paper.log"
     setsid nohup python3 -m drjax experiment paper --out "$out/paper" --records "$out/records" \
