@@ -223,6 +223,28 @@ def test_a_comparison_is_precise_enough_when_its_interval_is_within_two_percent_
     assert "**Not met** by M vs A" in paper_report.markdown(wide, details)
 
 
+def test_m_ships_when_it_is_within_noise_of_the_shipped_refiner_or_better():
+    shipped = rows([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    for name, values, ships in (
+            ("better", [0.9, 1.9, 2.9, 3.9, 4.9, 5.9], True),
+            ("a tie in the noise", [1.2, 1.8, 3.2, 3.8, 5.2, 5.8], True),
+            ("worse beyond noise", [1.3, 2.2, 3.3, 4.2, 5.3, 6.2], False)):
+        m_rows = [{**row, "backbone_depth_error": 7.0} for row in rows(values)]
+        decision = paper_report.ship_decision(m_rows, shipped)
+        assert decision["ship"] is ships, name
+        assert decision["means"]["M"] == pytest.approx(np.mean(values))
+        assert decision["means"]["shipped"] == pytest.approx(3.5)
+        assert decision["means"]["backbone"] == pytest.approx(7.0)
+    details = {"command": "c", "machine": "m", "quick": False, "budget": None,
+               "learning_rate": None, "seeds": {"training": 110, "validation": [100]},
+               "backbone_weights": "0",
+               "ship": {**decision, "m_seed": 1, "validation": {"seed": 100, "pairs": 6}}}
+    report = paper_report.comparisons_json(sealed={"seeds": [1000], "pairs": 6},
+                                           backbone_rows=shipped, arms={})
+    text = paper_report.markdown(report, details)
+    assert "arm M seed 1 " in text and "**the shipped refiner stays**" in text
+
+
 def numbers(tree):
     if isinstance(tree, dict):
         return [v for value in tree.values() for v in numbers(value)]
@@ -234,7 +256,10 @@ def numbers(tree):
 @pytest.mark.slow
 def test_quick_mode_writes_the_json_with_exactly_the_issue_keys(quick):
     report = copy.deepcopy(quick["report"])
-    assert set(report) == {"sealed", "backbone", "arms", "comparisons"}
+    assert set(report) == {"sealed", "backbone", "arms", "comparisons", "shipping"}
+    shipping = report.pop("shipping")  # drjax's extension: item 4's decision, on validation
+    assert set(shipping) == {"comparison", "means", "ship", "m_seed", "validation"}
+    assert isinstance(shipping.pop("ship"), bool) and shipping["m_seed"] == 0
     assert report["sealed"] == {"seeds": [1000], "pairs": paper.QUICK.sealed_pairs}
     assert set(report["arms"]) == set(paper.ARMS)
     for arm in report["arms"].values():
@@ -261,7 +286,7 @@ def test_quick_mode_says_it_is_a_smoke_run_and_draws_the_figures(quick):
     text = (quick["out"] / "PAPER.md").read_text()
     assert paper.SMOKE_LABEL in text
     for line in ("| M vs A:", "Budget:", "O's learning rate:", "Fig. 2", "Surface number",
-                 "Cross-calibration"):
+                 "Cross-calibration", "Shipping (validation seed 100"):
         assert line in text
     for name in ("quadratic.png", "shading.png"):
         assert (quick["out"] / "paper" / name).read_bytes()[:4] == b"\x89PNG"

@@ -27,7 +27,7 @@ that keep nothing but the git repository: budget/ (curve.json, recipe.json, run.
 backbone/ (the backbone alone on the sealed set), <arm>/seed<k>/ (recipe.json, run.json,
 sealed.json: its per-image sealed scores as columns), O/lr<rate>/ (each learning-rate
 candidate's validation.json, so the choice can be spread over sessions), O/learning_rate.json,
-M/figures.json.
+M/figures.json, ship/ (arm M against the shipped refiner on validation scenes: decision.json).
 A run whose record exists is skipped (a record of another recipe or backbone is refused, naming
 the difference); `--runs M:0,A:1` trains only those runs; the tables cover the whole grid, a
 missing (arm, seed) stated as "not run yet".
@@ -729,6 +729,59 @@ def recorded_figures(paper: Paper, steps: int) -> dict[str, Any]:
     return figures if figures["key"] == paper.arm_recipe("M", 0, steps) else {}
 
 
+def ship_recipe(paper: Paper, seed: int, steps: int) -> dict[str, Any]:
+    """What the shipping decision compares: arm M seed `seed`'s recipe, the shipped refiner's
+    weights hash and the validation scenes (the budget curve's)."""
+    from drjax import weights_folder
+    from drjax.models import pretrained
+
+    shipped = weights_folder.fingerprint(pretrained.load_for_inference(pretrained.WEIGHTS_DIR)[1])
+    return {"arm": "ship", "m": paper.arm_recipe("M", seed, steps), "shipped_refiner": shipped,
+            "validation": {"seed": seeds.BUDGET_VALIDATION_SEED,
+                           "pairs": paper.sizes.validation_pairs,
+                           "max_depth": float(paper.max_depth)}}
+
+
+def ship_check(paper: Paper, steps: int, found: dict) -> dict[str, Any] | None:
+    """The issue's item 4: arm M against the shipped refiner on the budget's validation scenes
+    (paper_report.ship_decision), from its record (RECORDS/ship/) or scored now with the first
+    M seed whose finished weights are under OUT (trained now or in this OUT before); None when
+    there is neither (a record of another recipe or shipped refiner is refused)."""
+    from drjax.experiments import paper_report
+
+    folder = None if paper.records is None else paper.records / "ship"
+    if folder is not None and (folder / "recipe.json").is_file():
+        seed = int(json.loads((folder / "recipe.json").read_text())["m"]["training_seed"])
+        if read_record(folder, ship_recipe(paper, seed, steps)) is not None:
+            return json.loads((folder / "decision.json").read_text())
+    for seed in range(paper.training_seeds):
+        run = found.get(("M", seed))
+        workdir = None if run is None or run["workdir"] is None else pathlib.Path(run["workdir"])
+        run_dir = paper.run_dir("M", seed)
+        if workdir is None and (run_dir / "recipe.json").is_file() and not recipe_difference(
+                json.loads((run_dir / "recipe.json").read_text()),
+                paper.arm_recipe("M", seed, steps)) and _common.finished(run_dir / "train", steps):
+            workdir = run_dir / "train"
+        if workdir is None:
+            continue
+        from drjax.models import pretrained
+
+        data = paper.validation(seeds.BUDGET_VALIDATION_SEED)
+        rows = {name: _common.evaluate_checkpoint(
+                    source, data, split="all", max_depth=paper.max_depth,
+                    progress=paper.progress).rows
+                for name, source in (("M", workdir), ("shipped", pretrained.SHIPPED))}
+        recipe = ship_recipe(paper, seed, steps)
+        decision = {**paper_report.ship_decision(rows["M"], rows["shipped"]), "m_seed": seed,
+                    "validation": recipe["validation"]}
+        evaluate.write_json(paper.out / "ship" / "decision.json", decision)
+        if folder is not None:
+            write_record(folder, recipe=recipe, run_dir=None, paper=paper,
+                         files={"decision.json": decision})
+        return decision
+    return None
+
+
 def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:
     """Runs (or resumes) everything and writes OUT/paper_comparisons.json and OUT/PAPER.md
     (with `publish`: also DOCS/paper_comparisons.json, DOCS/paper/*.png and the section in
@@ -760,6 +813,7 @@ def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:
         figures = m_figures(paper, pathlib.Path(first["workdir"]))
     else:
         figures = recorded_figures(paper, steps) if first is not None else {}
+    ship = ship_check(paper, steps, found)
     report = paper_report.comparisons_json(
         sealed={"seeds": seeds.SEALED_TEST_SEEDS, "pairs": paper.sizes.sealed_pairs},
         backbone_rows=backbone_rows, arms=arms, missing=missing)
@@ -770,7 +824,9 @@ def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:
                "seeds": {"training": seeds.PAPER_TRAINING_SEEDS[0],
                          "validation": [seeds.BUDGET_VALIDATION_SEED,
                                         seeds.LEARNING_RATE_VALIDATION_SEED]},
-               **{k: v for k, v in figures.items() if k != "key"}}
+               "ship": ship, **{k: v for k, v in figures.items() if k != "key"}}
+    if ship is not None:
+        report["shipping"] = ship
     section = paper_report.markdown(report, details)
     evaluate.write_json(paper.out / "paper_comparisons.json", report)
     evaluate.write_json(paper.out / "paper_details.json", details)

@@ -3,6 +3,7 @@
 - `choose_budget`: the step budget from M's validation curve.
 - `arm_metrics`: an arm's mean +- standard error over training seeds.
 - `compare`: the paired per-image difference of two arms with its 95 % interval and verdict.
+- `ship_decision`: whether arm M's weights replace the shipped refiner (on validation scenes).
 - `comparisons_json`: docs/learned/paper_comparisons.json; `markdown`: the RESULTS.md section.
 """
 
@@ -154,6 +155,22 @@ def precision(comparison: Mapping[str, Any], reference: float) -> dict[str, Any]
     return {"ci95_half_width_fraction": float(fraction), "precise": bool(fraction <= PRECISION)}
 
 
+def ship_decision(m_rows, shipped_rows) -> dict[str, Any]:
+    """The issue's shipping rule on validation scenes: arm M's weights replace the shipped
+    refiner when M scores within noise of it or better, i.e. when the 95 % interval of
+    M - shipped (per-image depth error, m) does not lie wholly above 0. m_rows, shipped_rows:
+    per-image rows of one M seed and the shipped refiner on the same images.
+    {"comparison": compare's result, "means": {"M", "shipped", "backbone"} depth error (m),
+    "ship": bool}."""
+    comparison = compare([m_rows], [shipped_rows])
+    ids = _common_ids([m_rows], [shipped_rows])
+    means = {name: float(np.mean([_counted(rows)[i][key] for i in ids]))
+             for name, rows, key in (("M", m_rows, "refined_depth_error"),
+                                     ("shipped", shipped_rows, "refined_depth_error"),
+                                     ("backbone", m_rows, "backbone_depth_error"))}
+    return {"comparison": comparison, "means": means, "ship": comparison["ci95"][0] <= 0.0}
+
+
 def backbone_metrics(rows) -> dict[str, dict[str, float]]:
     """The backbone's {"mean", "se"} per metric on its images (SE over images)."""
     return arm_metrics([rows])
@@ -195,7 +212,8 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
     """The RESULTS.md section: arms, comparisons with verdicts, the curve, Figs 1 and 2, the
     surface number and the cross-calibration. details: "command", "machine", "quick", "budget"
     (curve or None), "learning_rate" (O's choice or None), "quadratic", "surface", "crosscal",
-    "seeds" (validation and training seeds), "backbone_weights"."""
+    "seeds" (validation and training seeds), "backbone_weights", "ship" (ship_decision's
+    result with "m_seed" and "validation", or None)."""
     names = evaluate.METRIC_NAMES
     header = "| | " + " | ".join(evaluate.METRIC_TITLES[n] for n in names) + " |"
     rule = "|---" * (len(names) + 1) + "|"
@@ -258,6 +276,7 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
         lines += ["", f"Table 1: arm M changed the depth error by {100 * change:+.1f} % "
                   "(the paper's lowest gain: -15.5 %)."]
     lines += [""] + _budget_lines(details.get("budget")) + _rate_lines(details.get("learning_rate"))
+    lines += _ship_lines(details.get("ship"))
     lines += _figure_lines(details)
     return "\n".join(lines) + "\n"
 
@@ -282,6 +301,23 @@ def _rate_lines(choice) -> list[str]:
     cells = ", ".join(f"{rate}: {m['depth_error']:.3f} m" for rate, m in choice["metrics"].items())
     return [f"O's learning rate: {choice['chosen']:g}, the lowest backbone depth error on "
             f"validation seed {choice['validation']['seed']} ({cells}).", ""]
+
+
+def _ship_lines(ship) -> list[str]:
+    if ship is None:
+        return ["Shipping: not decided yet (it needs the weights of a finished M seed under "
+                "OUT).", ""]
+    c, means, where = ship["comparison"], ship["means"], ship["validation"]
+    if ship["ship"]:
+        outcome = ("within noise of the shipped refiner or better: **M's weights ship** "
+                   "(`drjax export`), so the shipped refiner comes from this recipe")
+    else:
+        outcome = ("worse than the shipped refiner beyond noise: **the shipped refiner stays**, "
+                   "and it is not reproduced by one command")
+    return [f"Shipping (validation seed {where['seed']}, {where['pairs']} pairs): arm M seed "
+            f"{ship['m_seed']} {means['M']:.3f} m, the shipped refiner {means['shipped']:.3f} m "
+            f"(backbone {means['backbone']:.3f} m); M − shipped {c['difference']:+.3f} m, 95 % "
+            f"interval [{c['ci95'][0]:+.3f}, {c['ci95'][1]:+.3f}]: M is {outcome}.", ""]
 
 
 def _figure_lines(details) -> list[str]:
