@@ -245,7 +245,8 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
             lines.append(f"| {name} ({NOT_RUN}: seeds {', '.join(map(str, absent))}) | "
                          + " | ".join("—" for _ in names) + " |")
             continue
-        lines.append(f"| {name} ({len(arm['training_seeds'])} seeds, {arm['steps']} steps, "
+        count = len(arm["training_seeds"])
+        lines.append(f"| {name} ({count} seed{'s' if count > 1 else ''}, {arm['steps']} steps, "
                      f"{arm['wall_seconds']:.0f} s/run{later}) | "
                      + " | ".join(_cell(n, arm["metrics"][n]) for n in names) + " |")
     if not_run:
