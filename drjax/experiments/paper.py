@@ -742,44 +742,52 @@ def ship_recipe(paper: Paper, seed: int, steps: int) -> dict[str, Any]:
                            "max_depth": float(paper.max_depth)}}
 
 
+def _finished_m(paper: Paper, seed: int, steps: int, found: dict) -> pathlib.Path | None:
+    """The workdir of M seed `seed` finished under OUT (trained now, or earlier in this OUT with
+    the same recipe), else None (a recorded run keeps no weights)."""
+    run = found.get(("M", seed))
+    if run is not None and run["workdir"] is not None:
+        return pathlib.Path(run["workdir"])
+    run_dir = paper.run_dir("M", seed)
+    recipe = run_dir / "recipe.json"
+    if recipe.is_file() and not recipe_difference(json.loads(recipe.read_text()),
+                                                  paper.arm_recipe("M", seed, steps)) \
+            and _common.finished(run_dir / "train", steps):
+        return run_dir / "train"
+    return None
+
+
 def ship_check(paper: Paper, steps: int, found: dict) -> dict[str, Any] | None:
     """The issue's item 4: arm M against the shipped refiner on the budget's validation scenes
     (paper_report.ship_decision), from its record (RECORDS/ship/) or scored now with the first
-    M seed whose finished weights are under OUT (trained now or in this OUT before); None when
-    there is neither (a record of another recipe or shipped refiner is refused)."""
+    M seed whose finished weights are under OUT; None when there is neither (a record of
+    another recipe or shipped refiner is refused)."""
     from drjax.experiments import paper_report
+    from drjax.models import pretrained
 
     folder = None if paper.records is None else paper.records / "ship"
     if folder is not None and (folder / "recipe.json").is_file():
         seed = int(json.loads((folder / "recipe.json").read_text())["m"]["training_seed"])
         if read_record(folder, ship_recipe(paper, seed, steps)) is not None:
             return json.loads((folder / "decision.json").read_text())
-    for seed in range(paper.training_seeds):
-        run = found.get(("M", seed))
-        workdir = None if run is None or run["workdir"] is None else pathlib.Path(run["workdir"])
-        run_dir = paper.run_dir("M", seed)
-        if workdir is None and (run_dir / "recipe.json").is_file() and not recipe_difference(
-                json.loads((run_dir / "recipe.json").read_text()),
-                paper.arm_recipe("M", seed, steps)) and _common.finished(run_dir / "train", steps):
-            workdir = run_dir / "train"
-        if workdir is None:
-            continue
-        from drjax.models import pretrained
-
-        data = paper.validation(seeds.BUDGET_VALIDATION_SEED)
-        rows = {name: _common.evaluate_checkpoint(
-                    source, data, split="all", max_depth=paper.max_depth,
-                    progress=paper.progress).rows
-                for name, source in (("M", workdir), ("shipped", pretrained.SHIPPED))}
-        recipe = ship_recipe(paper, seed, steps)
-        decision = {**paper_report.ship_decision(rows["M"], rows["shipped"]), "m_seed": seed,
-                    "validation": recipe["validation"]}
-        evaluate.write_json(paper.out / "ship" / "decision.json", decision)
-        if folder is not None:
-            write_record(folder, recipe=recipe, run_dir=None, paper=paper,
-                         files={"decision.json": decision})
-        return decision
-    return None
+    finished = ((seed, _finished_m(paper, seed, steps, found))
+                for seed in range(paper.training_seeds))
+    seed, workdir = next(((s, w) for s, w in finished if w is not None), (None, None))
+    if workdir is None:
+        return None
+    data = paper.validation(seeds.BUDGET_VALIDATION_SEED)
+    rows = {name: _common.evaluate_checkpoint(source, data, split="all",
+                                              max_depth=paper.max_depth,
+                                              progress=paper.progress).rows
+            for name, source in (("M", workdir), ("shipped", pretrained.SHIPPED))}
+    recipe = ship_recipe(paper, seed, steps)
+    decision = {**paper_report.ship_decision(rows["M"], rows["shipped"]), "m_seed": seed,
+                "validation": recipe["validation"]}
+    evaluate.write_json(paper.out / "ship" / "decision.json", decision)
+    if folder is not None:
+        write_record(folder, recipe=recipe, run_dir=None, paper=paper,
+                     files={"decision.json": decision})
+    return decision
 
 
 def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:

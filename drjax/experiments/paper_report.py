@@ -311,7 +311,7 @@ def _ship_lines(ship) -> list[str]:
     c, means, where = ship["comparison"], ship["means"], ship["validation"]
     if ship["ship"]:
         outcome = ("within noise of the shipped refiner or better: **M's weights ship** "
-                   "(`drjax export`), so the shipped refiner comes from this recipe")
+                   "(`drjax refiner package`), so the shipped refiner comes from this recipe")
     else:
         outcome = ("worse than the shipped refiner beyond noise: **the shipped refiner stays**, "
                    "and it is not reproduced by one command")
