@@ -18,7 +18,6 @@ import multiprocessing
 import os
 import pathlib
 import shutil
-import sys
 import uuid
 import zlib
 
@@ -327,18 +326,6 @@ def _jsonable_path(value):
     return None if value is None else str(pathlib.Path(value).expanduser().absolute())
 
 
-def _jax_backend_running() -> bool:
-    """True once JAX has started its runtime threads; forking such a process is unsafe."""
-    if "jax" not in sys.modules:
-        return False
-    try:
-        from jax._src import xla_bridge
-
-        return bool(xla_bridge.backends_are_initialized())
-    except Exception:  # pragma: no cover - private API moved: be safe
-        return True
-
-
 def _memory_bytes() -> int | None:
     try:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
@@ -389,8 +376,10 @@ def _build(temp, reader, backbone_spec, by_split, metadata, workers) -> pathlib.
     progress = tqdm(total=total, desc="drjax prepare", unit="pair", disable=None)
     pool = None
     if workers > 1:
-        method = "forkserver" if _jax_backend_running() else "fork"
-        context = multiprocessing.get_context(method)
+        # Never fork: a forked worker can inherit a lock another thread held (tqdm's monitor,
+        # TFDS's imports) and hang for good; a rerun after a SIGKILL hung so about 1 in 5
+        # under load. forkserver's workers start from a clean process.
+        context = multiprocessing.get_context("forkserver")
         pool = context.Pool(workers, initializer=records.init_worker,
                             initargs=(reader, backbone_spec))
         map_fn = lambda tasks: pool.imap(records.make_record, tasks, chunksize=1)  # noqa: E731
