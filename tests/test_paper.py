@@ -223,6 +223,28 @@ def test_a_comparison_is_precise_enough_when_its_interval_is_within_two_percent_
     assert "**Not met** by M vs A" in paper_report.markdown(wide, details)
 
 
+def test_a_comparison_with_an_arm_short_of_seeds_is_provisional():
+    backbone = rows([2.0] * 4)
+    arm = {"steps": 1, "wall_seconds": 1.0}
+    arms = {"M": {**arm, "rows": [rows([1.0, 1.1, 0.9, 1.0]), rows([1.1, 1.2, 1.0, 1.1])],
+                  "training_seeds": [0, 1]},
+            "A": {**arm, "rows": [rows([1.5, 1.6, 1.4, 1.5])], "training_seeds": [0]},
+            "A_s": {**arm, "rows": [rows([1.5, 1.6, 1.4, 1.5]), rows([1.6, 1.5, 1.5, 1.4])],
+                    "training_seeds": [0, 1]}}
+    report = paper_report.comparisons_json(sealed={"seeds": [1000], "pairs": 4},
+                                           backbone_rows=backbone, arms=arms,
+                                           missing={"A": [1], "O": [0, 1]})
+    assert report["comparisons"]["M vs A"]["provisional"] == {"A": {"training_seeds": 1,
+                                                                    "of": 2}}
+    assert "provisional" not in report["comparisons"]["M vs A_s"]
+    details = {"command": "c", "machine": "m", "quick": False, "budget": None,
+               "learning_rate": None, "seeds": {"training": 110, "validation": [100]},
+               "backbone_weights": "0"}
+    text = paper_report.markdown(report, details)
+    assert "reproduces (provisional: A has 1 of 2 training seeds) |" in text
+    assert "A provisional verdict may still move" in text
+
+
 def test_m_ships_when_it_is_within_noise_of_the_shipped_refiner_or_better():
     shipped = rows([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     for name, values, ships in (
@@ -411,6 +433,8 @@ def test_an_unfinished_grid_says_not_run_yet(quick, recorded, tmp_path, monkeypa
     assert report["not_run_yet"] == {"runs": {"A": [1], "O+M": [0, 1]},
                                      "comparisons": ["O+M vs O"]}
     assert report["arms"]["A"]["training_seeds"] == [0] and "O+M" not in report["arms"]
+    assert report["comparisons"]["M vs A"]["provisional"] == {"A": {"training_seeds": 1,
+                                                                    "of": 2}}
     text = (out / "PAPER.md").read_text()
     assert "| O+M (not run yet: seeds 0, 1) |" in text and "seed 1 not run yet" in text
     assert "| O+M vs O: " in text and "| not run yet | | | not run yet |" in text

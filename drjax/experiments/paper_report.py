@@ -184,19 +184,30 @@ def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[
     """paper_comparisons.json. arms: name -> {"rows": per-seed rows, "training_seeds",
     "steps", "wall_seconds"} (the arms with at least one finished training seed); missing:
     arm -> its training seeds not run yet, kept as "not_run_yet" when there are any (a
-    comparison of an arm without any seed is left out of "comparisons" and named there)."""
+    comparison of an arm without any seed is left out of "comparisons" and named there; one
+    of an arm short of seeds carries "provisional": arm -> {"training_seeds", "of"})."""
     out_arms = {name: {"training_seeds": list(arm["training_seeds"]), "steps": int(arm["steps"]),
                        "wall_seconds": float(arm["wall_seconds"]),
                        "metrics": arm_metrics(arm["rows"])} for name, arm in arms.items()}
     base = backbone_metrics(backbone_rows)
     comparisons = {name: compare(arms[x]["rows"], arms[y]["rows"])
                    for name, x, y, _ in COMPARISONS if x in arms and y in arms}
-    for comparison in comparisons.values():
-        comparison.update(precision(comparison, base["depth_error"]["mean"]))
+    missing = {arm: [int(s) for s in seeds] for arm, seeds in (missing or {}).items() if seeds}
+    for name, x, y, _ in COMPARISONS:
+        if name not in comparisons:
+            continue
+        comparisons[name].update(precision(comparisons[name], base["depth_error"]["mean"]))
+        short = [arm for arm in (x, y) if arm in missing]
+        if short:
+            # An arm short of seeds leaves the seeds' share out of the interval (compare pairs
+            # seed k with seed k), so the verdict may still move when the grid is finished.
+            comparisons[name]["provisional"] = {
+                arm: {"training_seeds": len(arms[arm]["training_seeds"]),
+                      "of": len(arms[arm]["training_seeds"]) + len(missing[arm])}
+                for arm in short}
     report = {"sealed": {"seeds": list(sealed["seeds"]), "pairs": int(sealed["pairs"])},
               "backbone": {"metrics": base},
               "arms": out_arms, "comparisons": comparisons}
-    missing = {arm: [int(s) for s in seeds] for arm, seeds in (missing or {}).items() if seeds}
     if missing:
         report["not_run_yet"] = {
             "runs": missing,
@@ -263,8 +274,15 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
             continue
         width = c.get("ci95_half_width_fraction")
         shown = "" if width is None else f"±{100 * width:.1f} %"
+        short = "; ".join(f"{arm} has {n['training_seeds']} of {n['of']} training seeds"
+                          for arm, n in c.get("provisional", {}).items())
+        said = c["verdict"] if not short else f"{c['verdict']} (provisional: {short})"
         lines.append(f"| {name}: {claims[name]} | {c['difference']:+.3f} ± {c['se']:.3f} | "
-                     f"[{c['ci95'][0]:+.3f}, {c['ci95'][1]:+.3f}] | {shown} | {c['verdict']} |")
+                     f"[{c['ci95'][0]:+.3f}, {c['ci95'][1]:+.3f}] | {shown} | {said} |")
+    if any("provisional" in c for c in report["comparisons"].values()):
+        lines += ["", "A provisional verdict may still move when the grid is finished: the "
+                  "seeds' share of an interval pairs seed k of one arm with seed k of the other, "
+                  "so with one seed in an arm the interval holds the images' noise only."]
     wide = [name for name, c in report["comparisons"].items() if c.get("precise") is False]
     if report["comparisons"]:
         lines += ["", f"Precision target: every 95 % interval within ±{100 * PRECISION:.0f} % of "
