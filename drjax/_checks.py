@@ -23,9 +23,9 @@ def require_min_rank(name: str, value, rank: int, layout: str) -> tuple[int, ...
 
 
 def require_same_shape(names: Sequence[str], values: Sequence) -> tuple[int, ...]:
-    shapes = [shape_of(n, v) for n, v in zip(names, values)]
+    shapes = [shape_of(n, v) for n, v in zip(names, values, strict=True)]
     if any(s != shapes[0] for s in shapes[1:]):
-        listed = ", ".join(f"{n}={s}" for n, s in zip(names, shapes))
+        listed = ", ".join(f"{n}={s}" for n, s in zip(names, shapes, strict=True))
         raise ValueError(f"shape mismatch: {listed}")
     return shapes[0]
 

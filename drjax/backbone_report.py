@@ -40,14 +40,14 @@ def disparity_ranges(disparity, example, mask, edges=DISPARITY_EDGES) -> list[di
     gt = np.asarray(example["disparity_gt"], np.float64)
     mask = np.asarray(mask, bool)
     return pixel_regions.error_sums(disparity, example, [
-        mask & (gt >= low) & (gt < high) for low, high in zip(edges[:-1], edges[1:])])
+        mask & (gt >= low) & (gt < high) for low, high in zip(edges[:-1], edges[1:], strict=True)])
 
 
 def _pooled_ranges(per_image: list[list[dict]], edges=DISPARITY_EDGES) -> list[dict]:
     """Pixel-pooled EPE, D1-3px and depth error per range, with each range's pixel share."""
     pooled = pixel_regions.pool(per_image) or [dict(pixel_regions.EMPTY_PART)
                                                for _ in edges[1:]]
-    for row, low, high in zip(pooled, edges[:-1], edges[1:]):
+    for row, low, high in zip(pooled, edges[:-1], edges[1:], strict=True):
         row.update(low=low, high=None if np.isinf(high) else high)
     return pooled
 
@@ -149,7 +149,8 @@ def compare_backbones(backbone, examples: Iterable[Mapping], *, max_depth: float
 def markdown(result: Mapping, *, reference: str = "reference", title: str = "") -> str:
     """A table: one row per backbone, EPE, D1-1px, D1-3px (percent) and depth error."""
     lines = [f"**{title}**", ""] if title else []
-    lines += ["| Backbone | EPE (px) | D1-1px | D1-3px | depth error (m) |", "|---|---|---|---|---|"]
+    lines += ["| Backbone | EPE (px) | D1-1px | D1-3px | depth error (m) |",
+              "|---|---|---|---|---|"]
     for method, label in (("learned", "learned (DrStereo)"), (reference, reference)):
         values = result[method]
         lines.append(f"| {label} | {values['epe']:.3f} | {100 * values['d1_1px']:.1f} % | "
@@ -159,7 +160,7 @@ def markdown(result: Mapping, *, reference: str = "reference", title: str = "") 
                   "error m):", "", f"| disparity (px) | share of pixels | learned | {reference} |",
                   "|---|---|---|---|"]
         for ours, theirs in zip(result["by_disparity"]["learned"],
-                                result["by_disparity"][reference]):
+                                result["by_disparity"][reference], strict=False):
             span = (f">= {ours['low']:g}" if ours["high"] is None
                     else f"{ours['low']:g}-{ours['high']:g}")
             cell = lambda v: "-" if v["pixel_share"] == 0 else (  # noqa: E731
@@ -230,7 +231,7 @@ def targets_markdown(heldout: Mapping, bench: Mapping | None = None, *,
     learned, ref = synthetic["learned"], synthetic[reference]
     lines = ["## The learned backbone against its targets", "",
              f"Held-out synthetic split: {synthetic['num_images']} pairs "
-             + ("{0}x{1}".format(*synthetic["data"]["size"]) if "data" in synthetic else "")
+             + ("{}x{}".format(*synthetic["data"]["size"]) if "data" in synthetic else "")
              + f", per-image means, depth <= {synthetic['protocol']['max_depth']:g} m; "
              f"{reference.upper()} measured in the same run.", "",
              "| | learned (DrStereo) | target | met |", "|---|---|---|---|"]
@@ -311,7 +312,7 @@ def real_scene_lines(heldout: Mapping, reference: str = "sgbm") -> list[str]:
         lines.append(f"| {label} | {v['epe']['value']:.3f} / {v['epe']['goal']:.3f} px | "
                      f"{100 * v['d1_3px']['value']:.2f} / {100 * v['d1_3px']['goal']:.2f} % | "
                      f"{v['worst_ratio']['value']:.2f} | {'yes' if v['met'] else 'no'} |")
-    lines += ["", f"| scene | " + " | ".join(
+    lines += ["", "| scene | " + " | ".join(
         f"EPE {('x1' if k == 'middlebury' else k.removeprefix('middlebury_'))} learned / {name}"
         for k in parts) + " |", "|---|" + "---|" * len(parts)]
     scenes = [row["id"] for row in heldout[parts[0]]["rows"]]

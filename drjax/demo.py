@@ -104,7 +104,7 @@ class _TimedIterator:
 
     def seconds_per_step(self) -> float:
         """Median gap between batches over the later half (past compilation and warm-up)."""
-        gaps = [b - a for a, b in zip(self.times[1:], self.times[2:])]
+        gaps = [b - a for a, b in zip(self.times[1:], self.times[2:], strict=False)]
         steady = sorted(gaps[len(gaps) // 2 :])
         return steady[len(steady) // 2] if steady else float("nan")
 
@@ -290,7 +290,8 @@ def evaluate_network_off(workdir, data_dir, out: pathlib.Path, *, progress: bool
     silent = jax.tree_util.tree_map_with_path(
         lambda path, leaf: np.zeros_like(leaf) if "residual_head" in jax.tree_util.keystr(path)
         else leaf, params)
-    result = evaluate.evaluate(model, silent, pipeline.iterate_examples(str(data_dir), split="test"),
+    result = evaluate.evaluate(model, silent,
+                               pipeline.iterate_examples(str(data_dir), split="test"),
                                progress=progress)
     evaluate.write_json(out / "eval" / "network_off.json", result.summary)
     if getattr(model, "max_input_depth", None) is not None:

@@ -89,7 +89,8 @@ def local_batch_size(global_batch_size: int, *, device_count: int, process_count
         raise ConfigError(
             f"config.train.batch_size={global_batch_size} is not divisible by the {device_count} "
             f"devices in use; choose a multiple of {device_count} "
-            f"(e.g. --config.train.batch_size={device_count * max(1, global_batch_size // device_count)})"
+            f"(e.g. --config.train.batch_size="
+            f"{device_count * max(1, global_batch_size // device_count)})"
         )
     return global_batch_size // process_count
 

@@ -53,7 +53,7 @@ def _describe(record: dict) -> str:
 
 
 def _refuse_foreign(path: pathlib.Path) -> None:
-    raise InputError(f"exists but is not a drjax lock file (drjax uses this name to keep two "
+    raise InputError("exists but is not a drjax lock file (drjax uses this name to keep two "
                      "runs out of one folder); it was left alone: move or rename it", path)
 
 

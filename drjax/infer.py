@@ -110,7 +110,7 @@ def _align(keys: dict, other: dict) -> dict:
     """`other` re-keyed to `keys`: by equal keys, or by sorted order when no key is shared."""
     if set(keys) & set(other) or len(keys) != len(other):
         return other
-    return dict(zip(sorted(keys), (other[k] for k in sorted(other))))
+    return dict(zip(sorted(keys), (other[k] for k in sorted(other)), strict=True))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,7 +181,8 @@ class CameraInfo:
 
 def read_camera(path) -> CameraInfo:
     """KITTI calib_cam_to_cam.txt or Middlebury calib.txt, detected from the content."""
-    text = pathlib.Path(path).read_bytes().decode("utf-8", errors="replace") if os.path.isfile(path) else ""
+    text = (pathlib.Path(path).read_bytes().decode("utf-8", errors="replace")
+            if os.path.isfile(path) else "")
     if "cam0" in text and "P_rect_" not in text:
         calib = formats.read_middlebury_calibration(path)
         size = (calib.height, calib.width) if calib.height and calib.width else None
@@ -303,7 +304,7 @@ class BatchRefiner:
         """(refined depth, backbone depth), each (H, W) metres, for up to `batch_size` pairs."""
         if not 0 < len(pairs) <= self.batch_size:
             raise ValueError(f"give 1 to {self.batch_size} pairs, got {len(pairs)}")
-        height, width = self.bucket(max((p.left.shape[:2] for p in pairs)))
+        height, width = self.bucket(max(p.left.shape[:2] for p in pairs))
         if any(self.bucket(p.left.shape[:2]) != (height, width) for p in pairs):
             raise ValueError("all pairs of a batch must share a bucket shape")
         filled = list(pairs) + [pairs[-1]] * (self.batch_size - len(pairs))
@@ -325,7 +326,8 @@ class BatchRefiner:
             "right": padded("right", "edge", 1 / 255),
             "disparity": padded("disparity", "constant"),
             "backbone_valid": padded("backbone_valid", "constant"),
-            "focal": per_pair("focal"), "baseline": per_pair("baseline"), "doffs": per_pair("doffs"),
+            "focal": per_pair("focal"), "baseline": per_pair("baseline"),
+            "doffs": per_pair("doffs"),
         }
         depth, backbone_depth = (np.asarray(a) for a in self._apply(self.params, batch))
         return [
@@ -361,7 +363,8 @@ def check_output_dir(out_dir) -> pathlib.Path:
         os.close(handle)
         os.unlink(probe)
     except OSError as err:
-        raise InputError(f"output folder is not writable ({err.strerror or err})", out_dir) from None
+        raise InputError(f"output folder is not writable ({err.strerror or err})",
+                         out_dir) from None
     return out_dir
 
 
@@ -419,7 +422,7 @@ def _infer_files(
 
     def flush(shape):
         group = pending.pop(shape)
-        for pair, (depth, backbone_depth) in zip(group, refiner(group)):
+        for pair, (depth, backbone_depth) in zip(group, refiner(group), strict=True):
             try:
                 writers.write_depth_outputs(
                     report.out_dir, pair.stem, depth, formats=formats_, image=pair.left,

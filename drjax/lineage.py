@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import pathlib
-from typing import Callable
+from collections.abc import Callable
 
 from drjax.atomic_files import atomic_write, umask_mode
 from drjax.errors import CheckpointError

@@ -118,8 +118,10 @@ def pool(rows_per_image: list[list[dict]]) -> list[dict]:
     for index in range(len(rows_per_image[0]) if rows_per_image else 0):
         rows = [image[index] for image in rows_per_image]
         pixels = sum(row["pixels"] for row in rows)
-        mean = (lambda key: sum(row[key] for row in rows) / pixels) if pixels else (
-            lambda key: float("nan"))
+
+        def mean(key, rows=rows, pixels=pixels):
+            return sum(row[key] for row in rows) / pixels if pixels else float("nan")
+
         pooled.append({"pixel_share": pixels / total, "epe": mean("abs_error"),
                        "d1_3px": mean("bad_3px"), "depth_error": mean("depth_abs_error"),
                        "bad_3px_share": sum(row["bad_3px"] for row in rows) / bad_total})
@@ -129,7 +131,7 @@ def pool(rows_per_image: list[list[dict]]) -> list[dict]:
 def pooled_regions(per_image: list[list[dict]]) -> list[dict]:
     """`pool` of `region_sums` rows, each part named by its "region"."""
     pooled = pool(per_image) or [dict(EMPTY_PART) for _ in REGIONS]
-    for row, name in zip(pooled, REGIONS):
+    for row, name in zip(pooled, REGIONS, strict=True):
         row["region"] = name
     return pooled
 
@@ -166,7 +168,8 @@ def markdown_lines(by_region, columns, *, depth: bool = False) -> list[str]:
     matchable = [matchable_d1(by_region[key]) for key, _ in columns]
     if all(np.isfinite(matchable)):
         lines += ["", "D1-3px on the matchable pixels (interior and edges): " + ", ".join(
-            f"{label} {100 * value:.1f} %" for (_, label), value in zip(columns, matchable))
+            f"{label} {100 * value:.1f} %"
+            for (_, label), value in zip(columns, matchable, strict=True))
             + "."]
     return lines
 

@@ -293,7 +293,8 @@ def _train_and_evaluate(config, workdir, *, train_iterator=None, eval_examples=N
     result["step"] = int(jax.device_get(state.step.addressable_data(0)))
     if is_chief:
         with MetricsWriter(workdir) as writer:
-            writer.write(result["step"], {k: v for k, v in result.items() if k.startswith("heldout/")})
+            writer.write(result["step"],
+                         {k: v for k, v in result.items() if k.startswith("heldout/")})
         _atomic_write_json(workdir / FINAL_METRICS_NAME, result)
     return result
 

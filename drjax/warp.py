@@ -10,7 +10,8 @@ from drjax import _checks
 
 
 def warp_right_to_left(right: ArrayLike, disparity: ArrayLike) -> tuple[jax.Array, jax.Array]:
-    """Samples the right image at x - disparity: warped[..., y, x, :] = right[..., y, x - d(y, x), :].
+    """Samples the right image at x - disparity:
+    warped[..., y, x, :] = right[..., y, x - d(y, x), :].
 
     Bilinear along x (rectified images: rows match, so only horizontal interpolation is needed),
     differentiable with respect to both the image and the disparity.

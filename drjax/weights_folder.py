@@ -110,7 +110,7 @@ def interpolate(start, end, alpha: float):
     if jax.tree.structure(start) != jax.tree.structure(end):
         raise ValueError("the two parameter trees have different structures")
     shapes = [(np.shape(a), np.shape(b)) for a, b in zip(jax.tree.leaves(start),
-                                                         jax.tree.leaves(end))]
+                                                         jax.tree.leaves(end), strict=True)]
     if any(a != b for a, b in shapes):
         raise ValueError("the two parameter trees have leaves of different shapes")
     return jax.tree.map(

@@ -36,7 +36,8 @@ _TEMP_PATTERN = re.compile(r"^\..+\.[A-Za-z0-9_]+\.tmp$")
 PNG16_MAX_METRES = 65.535  # uint16 millimetres saturate here
 
 
-def output_paths(out_dir: str | os.PathLike, stem: str, formats: Sequence[str]) -> list[pathlib.Path]:
+def output_paths(out_dir: str | os.PathLike, stem: str,
+                 formats: Sequence[str]) -> list[pathlib.Path]:
     """The files `write_depth_outputs` writes for `stem`, in `formats` order."""
     check_formats(formats)
     return [pathlib.Path(out_dir) / f"{stem}{FORMAT_SUFFIXES[f]}" for f in formats]
@@ -190,7 +191,8 @@ def colourise_depth(depth: np.ndarray, *, max_depth: float | None = None) -> np.
 def preview_image(depth: np.ndarray, *, max_depth: float | None = None) -> np.ndarray:
     """(H, 2W, 3) uint8: colourised depth on the left, the shading image on the right."""
     grey = (shading(depth) * 255).astype(np.uint8)
-    return np.concatenate([colourise_depth(depth, max_depth=max_depth), np.repeat(grey[..., None], 3, -1)], 1)
+    return np.concatenate([colourise_depth(depth, max_depth=max_depth),
+                           np.repeat(grey[..., None], 3, -1)], 1)
 
 
 def write_preview(path, depth: np.ndarray, *, max_depth: float | None = None) -> pathlib.Path:
@@ -218,7 +220,7 @@ def write_depth_outputs(
     if "/" in stem or "\\" in stem or stem in ("", ".", ".."):
         raise InputError(f"not a usable output name: {stem!r}", out_dir)
     paths = output_paths(out_dir, stem, formats)
-    for fmt, path in zip(formats, paths):
+    for fmt, path in zip(formats, paths, strict=True):
         if fmt == "npy":
             write_npy(path, depth)
         elif fmt == "png16":

@@ -175,10 +175,11 @@ def test_disparity_ranges_pool_pixels_per_true_disparity():
     assert rows[0]["abs_error"] == pytest.approx(1.0) and rows[0]["bad_3px"] == 0
     assert rows[2]["abs_error"] == pytest.approx(4.0) and rows[2]["bad_3px"] == 1
     # Z = f b / d with f b = 100: |100/4.5 - 25| + |100/5.5 - 100/6|.
-    assert rows[0]["depth_abs_error"] == pytest.approx(abs(100 / 4.5 - 25) + abs(100 / 5.5 - 100 / 6),
-                                                       rel=1e-5)
+    assert rows[0]["depth_abs_error"] == pytest.approx(
+        abs(100 / 4.5 - 25) + abs(100 / 5.5 - 100 / 6), rel=1e-5)
     pooled = report._pooled_ranges([rows, rows])
-    assert pooled[0]["pixel_share"] == pytest.approx(2 / 3) and pooled[0]["epe"] == pytest.approx(0.5)
+    assert pooled[0]["pixel_share"] == pytest.approx(2 / 3)
+    assert pooled[0]["epe"] == pytest.approx(0.5)
     assert pooled[2]["d1_3px"] == 1.0 and np.isnan(pooled[1]["epe"])
     assert pooled[-1]["high"] is None and pooled[-1]["low"] == 64.0
 

@@ -8,10 +8,10 @@ import pathlib
 
 import numpy as np
 import pytest
+from test_infer import BASELINE, FOCAL, save_checkpoint, write_pair
 
 from drjax import cli
 from drjax.data import formats
-from test_infer import BASELINE, FOCAL, save_checkpoint, write_pair
 
 
 @pytest.fixture(scope="module")

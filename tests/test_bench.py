@@ -7,12 +7,12 @@ import json
 import jax
 import jax.numpy as jnp
 import pytest
+from _tiny_backbone import TINY_MODEL, write_tiny_weights
 
 from drjax.benchmarks import harness, workload
 from drjax.commands import bench as bench_command
 from drjax.errors import ConfigError
 from drjax.models import UNet
-from _tiny_backbone import TINY_MODEL, write_tiny_weights
 
 HAS_TORCH = importlib.util.find_spec("torch") is not None
 
@@ -122,7 +122,8 @@ def test_backbone_section_falls_back_to_a_random_init_without_shipped_weights(
     assert weights == backbone_side.RANDOM_INIT == "random init"
     assert backbone.model == build_model({})  # DrStereo's default config
     shapes = jax.tree.map(lambda leaf: leaf.shape, backbone.params)
-    assert shapes == jax.tree.map(lambda leaf: leaf.shape, learned.parameter_template(backbone.model))
+    assert shapes == jax.tree.map(lambda leaf: leaf.shape,
+                                  learned.parameter_template(backbone.model))
     assert backbone.max_disparity == 192.0
 
 

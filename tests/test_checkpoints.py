@@ -6,8 +6,8 @@ import shutil
 import jax
 import numpy as np
 import pytest
-
 from _train_fakes import FakeTrainIterator, fake_examples
+
 from drjax import checkpoints, loading
 from drjax.configuration import load_config, to_json
 from drjax.errors import CheckpointError

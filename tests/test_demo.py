@@ -1,8 +1,8 @@
 """`drjax demo`: the main job end to end at a tiny size, and its time planning."""
 
 import json
-import re
 import pathlib
+import re
 
 import cv2
 import numpy as np
@@ -31,8 +31,10 @@ def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
     # The ablation row: the same refiner with its network output zeroed (the input clamp only).
     from drjax import configuration
 
-    clamp = configuration.load_config(pathlib.Path(__file__).parents[1] / "configs" / "synthetic.py").model.max_input_depth
-    clamp_row = next(line for line in printed.splitlines() if f"clamp at {clamp:g} m only" in line)
+    clamp = configuration.load_config(
+        pathlib.Path(__file__).parents[1] / "configs" / "synthetic.py").model.max_input_depth
+    clamp_row = next(line for line in printed.splitlines()
+                     if f"clamp at {clamp:g} m only" in line)
     clamp_only = json.loads((out / "eval" / "clamp_only.json").read_text())
     assert f"{clamp_only['refined']['depth_error']:.3f}" == clamp_row.split("|")[2].strip()
     assert clamp_only["backbone"] == pytest.approx(
@@ -70,13 +72,15 @@ def test_smoke_demo_writes_everything_and_prints_the_table(tmp_path, capsys):
                      "--backbone", "sgbm"]) == 0
     captured = capsys.readouterr()
     assert "reusing the training run" in captured.err
-    assert sorted(p.name for p in (out / "runs" / "multiplicative" / "checkpoints").iterdir()) == steps
+    assert sorted(
+        p.name for p in (out / "runs" / "multiplicative" / "checkpoints").iterdir()) == steps
     assert row in captured.out  # same model, same data: the same table
 
 
 def test_plan_trades_minutes_for_data_and_keeps_a_reserve():
     config = _common.load_config("synthetic")
-    short, full = demo.make_plan(2, smoke=False, config=config), demo.make_plan(9, smoke=False, config=config)
+    short, full = (demo.make_plan(2, smoke=False, config=config),
+                   demo.make_plan(9, smoke=False, config=config))
     assert short.num_examples < full.num_examples == config.data.auto_prepare.num_examples
     assert short.num_examples >= 40
     assert full.reserve_seconds == pytest.approx(0.12 * 9 * 60)
@@ -121,7 +125,8 @@ def test_smoke_demo_on_the_learned_backbone_reports_network_off(tmp_path, capsys
     assert config["model"]["extra_inputs"] == [] and config["model"]["max_input_depth"] is None
     # Fine-tuned from a weights folder: the pretrained refiner is scored before fine-tuning.
     assert config["train"]["init_from"] == str(refiner)
-    assert f"Refiner: fine-tuned from {refiner} (0 steps on 0 synthetic scenes of seed 5)" in printed
+    assert (f"Refiner: fine-tuned from {refiner} "
+            "(0 steps on 0 synthetic scenes of seed 5)") in printed
     before_row = next(line for line in printed.splitlines() if line.startswith(
         "| learned (DrStereo), pretrained refiner before fine-tuning |"))
     before = json.loads((out / "eval" / "before_fine_tuning.json").read_text())
@@ -139,7 +144,9 @@ def test_smoke_demo_on_the_learned_backbone_reports_network_off(tmp_path, capsys
     assert steps[1:] == sorted(steps[1:]) and steps[-1] == json.loads(
         (workdir / "final_metrics.json").read_text())["step"]
     assert chosen["chosen"]["depth_error"] == min(c["depth_error"] for c in chosen["candidates"])
-    assert f"chosen: {'pretrained' if chosen['chosen']['step'] == 0 else 'step %d' % chosen['chosen']['step']}" in printed
+    chosen_label = ("pretrained" if chosen["chosen"]["step"] == 0
+                    else f"step {chosen['chosen']['step']}")
+    assert f"chosen: {chosen_label}" in printed
     if chosen["chosen"]["step"] == 0:
         assert chosen["refiner"] == str(refiner)
         assert before["refined"] == pytest.approx(metrics["refined"], rel=1e-6)

@@ -9,8 +9,8 @@ import sys
 import jax
 import numpy as np
 import pytest
-
 from _train_fakes import make_batch
+
 from drjax import distributed, train
 from drjax.configuration import load_config
 from drjax.errors import ConfigError
@@ -66,7 +66,7 @@ def test_four_device_step_matches_one_device(four_devices):
     losses, params = train_a_few_steps(one)
     np.testing.assert_allclose(losses, four_devices[0], rtol=1e-5)
     assert losses[1] != losses[0]  # the parameters did move
-    for a, b in zip(params, four_devices[1]):
+    for a, b in zip(params, four_devices[1], strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
 
 
@@ -103,7 +103,7 @@ def test_two_processes_agree_with_one(four_devices, tmp_path):
         for i in range(2)
     ]
     results = [w.communicate(timeout=240) for w in workers]
-    for worker, (stdout, stderr) in zip(workers, results):
+    for worker, (_stdout, stderr) in zip(workers, results, strict=True):
         assert worker.returncode == 0, stderr[-3000:]
     for stdout, _ in results:
         np.testing.assert_allclose(json.loads(stdout.strip().splitlines()[-1]), four_devices[0],

@@ -8,11 +8,11 @@ import sys
 import jax
 import numpy as np
 import pytest
-
 from _tiny_backbone import TINY_MODEL, write_tiny_weights
+from test_infer import save_checkpoint
+
 from drjax import cli, export
 from drjax.loading import load_for_inference
-from test_infer import save_checkpoint
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -105,7 +105,8 @@ def test_exported_function_matches_live_inference_at_a_new_size(artifact):
                                 backbone_valid=inputs["backbone_valid"])["depth"]
     exported = refine(**inputs)
     assert exported.shape == (3, height, width)
-    backbone = 0.3 * inputs["focal"][:, None, None] / (inputs["disparity"] + inputs["doffs"][:, None, None])
+    backbone = 0.3 * inputs["focal"][:, None, None] / (
+        inputs["disparity"] + inputs["doffs"][:, None, None])
     assert np.abs(np.asarray(live) - backbone).max() > 1e-2  # a real refinement, not identity
     np.testing.assert_allclose(np.asarray(exported), np.asarray(live), rtol=1e-5, atol=1e-5)
     # A different batch size through the same artifact.
@@ -122,6 +123,7 @@ def test_loader_runs_without_drjax(which, request, tmp_path):
               else _inputs(2, height, width, seed=5))
     np.savez(tmp_path / "inputs.npz", **inputs)
     np.save(tmp_path / "expected.npy", np.asarray(refine(**inputs)))
+    export_py = str(REPO / "drjax" / "export.py")
     script = f"""
 import importlib.abc, importlib.util, sys
 class NoDrjax(importlib.abc.MetaPathFinder):
@@ -129,7 +131,7 @@ class NoDrjax(importlib.abc.MetaPathFinder):
         if name == "drjax" or name.startswith("drjax."):
             raise ImportError("drjax must not be needed: " + name)
 sys.meta_path.insert(0, NoDrjax())
-spec = importlib.util.spec_from_file_location("standalone_export", {str(REPO / "drjax" / "export.py")!r})
+spec = importlib.util.spec_from_file_location("standalone_export", {export_py!r})
 module = importlib.util.module_from_spec(spec); spec.loader.exec_module(module)
 import numpy as np
 inputs = dict(np.load({str(tmp_path / "inputs.npz")!r}))

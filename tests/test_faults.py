@@ -46,7 +46,7 @@ def final_params(workdir):
 def assert_same_params(a, b):
     leaves_a, leaves_b = final_params(a), final_params(b)
     assert len(leaves_a) == len(leaves_b)
-    for x, y in zip(leaves_a, leaves_b):
+    for x, y in zip(leaves_a, leaves_b, strict=True):
         np.testing.assert_array_equal(x, y)
 
 
@@ -135,7 +135,8 @@ def test_full_disk_inside_an_orbax_save_is_one_line_and_rerun_ends_identical(
     said = re.fullmatch(re.escape(f"drjax train: error: {workdir.absolute() / 'checkpoints'}: "
                                   f"{NO_SPACE} (") + r"([0-9.]+) MB free\)", lines[-1])
     assert said, lines[-1]
-    assert abs(float(said[1]) * disk_space.MB - disk_space.free_bytes(workdir)) < 256 * disk_space.MB
+    assert (abs(float(said[1]) * disk_space.MB - disk_space.free_bytes(workdir))
+            < 256 * disk_space.MB)
     assert checkpoints.kept_steps(workdir) == [2]  # step 4 never got its final name
     monkeypatch.undo()
     assert train_cli(workdir, data_dir) == 0
@@ -447,7 +448,8 @@ def test_sigusr1_prints_every_thread_stack_and_the_command_goes_on():
                           timeout=60)
     assert done.returncode == 0 and done.stdout.strip() == "went on", done.stderr
     # the main thread and the sleeper, each with its frames
-    assert "Current thread 0x" in done.stderr and re.search(r"(^|\n)Thread 0x", done.stderr), done.stderr
+    assert ("Current thread 0x" in done.stderr
+            and re.search(r"(^|\n)Thread 0x", done.stderr)), done.stderr
     assert 'line 4 in <module>' in done.stderr and "threading.py" in done.stderr, done.stderr
 
 

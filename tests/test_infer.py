@@ -19,6 +19,7 @@ from drjax.models import DepthRefiner
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 from _paths import MIDDLEBURY_V2 as MIDDLEBURY  # noqa: E402
+
 FOCAL, BASELINE = 100.0, 0.5
 
 
@@ -139,7 +140,7 @@ def test_bucketed_batch_matches_unpadded_network():
             (rng.uniform(size=(h, w)) > 0.3).astype(np.uint8), camera))
     results = refiner(pairs)
     apply = jax.jit(model.apply)
-    for pair, (depth, backbone_depth) in zip(pairs, results):
+    for pair, (depth, backbone_depth) in zip(pairs, results, strict=True):
         h, w = pair.left.shape[:2]
         direct = apply(
             {"params": params}, pair.left[None] / 255.0, pair.right[None] / 255.0,
@@ -173,7 +174,8 @@ def test_cli_writes_every_format_and_skips_bad_pairs(tmp_path, checkpoint, capsy
     assert rc == 1
     for stem, problem in [("mismatch", "size"), ("broken", "truncated"),
                           ("wrongdisp", "disparity is 8x8"), ("alone", "without its right")]:
-        assert f"skipped {stem}_left: " in err and problem in err.split(f"skipped {stem}_left: ")[1].splitlines()[0]
+        assert f"skipped {stem}_left: " in err
+        assert problem in err.split(f"skipped {stem}_left: ")[1].splitlines()[0]
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(f"good_left{s}" for s in
                            [".npy", ".png", ".pfm", ".ply", "_preview.png", ".backbone.npy"])
@@ -194,7 +196,8 @@ def test_fail_fast_stops_with_one_line_naming_the_file(tmp_path, checkpoint, cap
                  FOCAL, "--baseline", BASELINE, "--out", tmp_path / "out", "--fail-fast")
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1
-    assert err[0].startswith("drjax infer: error: ") and "a_left.png" in err[0] and "60x40" in err[0]
+    assert (err[0].startswith("drjax infer: error: ") and "a_left.png" in err[0]
+            and "60x40" in err[0])
     assert list((tmp_path / "out").iterdir()) == []
 
 
@@ -222,7 +225,8 @@ def test_calibration_files_unicode_paths_and_bad_calibration(tmp_path, checkpoin
     middlebury.write_text(middlebury.read_text().replace("width=72", "width=144"))
     rc = run_cli("--checkpoint", checkpoint, "--left", inputs / "*_left.png", "--right",
                  inputs / "*_right.png", "--calib", middlebury.parent / "*.txt", "--out", out)
-    assert rc == 1 and "calibration is for 144x40 images, the pair is 72x40" in capsys.readouterr().err
+    assert rc == 1 and ("calibration is for 144x40 images, the pair is 72x40"
+                        in capsys.readouterr().err)
     rc = run_cli("--checkpoint", checkpoint, "--left", inputs / "*_left.png", "--right",
                  inputs / "*_right.png", "--calib", inputs / "nowhere.txt", "--out", out)
     assert rc == 2 and "nowhere.txt: file not found" in capsys.readouterr().err
@@ -341,7 +345,8 @@ def test_disparity_files_in_every_format(tmp_path):
 def test_character_classes_and_empty_globs(tmp_path):
     for name in ("a1", "a2", "b1"):
         write_pair(tmp_path, name, height=8, width=8)
-    pairs, _ = infer.match_pairs(str(tmp_path / "a[12]_left.png"), str(tmp_path / "a[!3]_right.png"))
+    pairs, _ = infer.match_pairs(str(tmp_path / "a[12]_left.png"),
+                                 str(tmp_path / "a[!3]_right.png"))
     assert [p.stem for p in pairs] == ["a1_left", "a2_left"]
     with pytest.raises(ValueError, match="no left image files match"):
         infer.match_pairs(str(tmp_path / "nothing*/x.png"), str(tmp_path / "*_right.png"))

@@ -17,11 +17,25 @@ from drjax import checkpoints, cli, lineage, loading, pixel_regions
 from drjax.backbones import learned, make_backbone
 from drjax.backbones.fill import MIN_DISPARITY
 from drjax.backbones.objectives import (
-    coarse_target, occluded, out_of_view, photometric_augment, reduce_loss, smooth_l1, stereo_loss,
-    two_hot_cross_entropy)
+    coarse_target,
+    occluded,
+    out_of_view,
+    photometric_augment,
+    reduce_loss,
+    smooth_l1,
+    stereo_loss,
+    two_hot_cross_entropy,
+)
 from drjax.backbones.stereo_net import (
-    DOWNSAMPLE, MIN_SIZE, UNSET_MEANS, DrStereo, convex_upsample, correlation_volume, in_view_bins,
-    soft_argmin)
+    DOWNSAMPLE,
+    MIN_SIZE,
+    UNSET_MEANS,
+    DrStereo,
+    convex_upsample,
+    correlation_volume,
+    in_view_bins,
+    soft_argmin,
+)
 from drjax.configuration import load_config
 from drjax.data.prepare import prepare_dataset
 from drjax.errors import CheckpointError, ConfigError, DrjaxError, InputError
@@ -303,7 +317,7 @@ def test_the_jax_occlusion_is_the_scored_occluded_region():
     got = np.asarray(occluded(jnp.asarray(np.stack(images), jnp.float32),
                               jnp.asarray(np.stack(valids))))
     assert got.shape == (3, 40, 80)
-    for hidden, disparity, valid in zip(got, images, valids):
+    for hidden, disparity, valid in zip(got, images, valids, strict=True):
         expected = pixel_regions.region_labels(disparity, valid) == pixel_regions.OCCLUDED
         assert expected.sum() > 50
         np.testing.assert_array_equal(hidden, expected)
@@ -545,7 +559,7 @@ def test_many_backbones_in_turn_compile_once_each(weights_dir, tmp_path, caplog)
     first = [backbone(left, right)[0] for backbone in backbones]  # each compiles at most once
     with caplog.at_level(logging.WARNING), jax.log_compiles():
         for _ in range(2):
-            for backbone, disparity in zip(backbones, first):
+            for backbone, disparity in zip(backbones, first, strict=True):
                 np.testing.assert_array_equal(backbone(left, right)[0], disparity)
     compiled = [r for r in caplog.records if "Compiling jit(predict)" in r.getMessage()]
     assert compiled == []
@@ -817,9 +831,9 @@ def test_weights_without_in_view_channels_grow_into_a_model_with_them(tmp_path):
     model = backbone_task.build_model(wanted)
     rng = np.random.default_rng(0)
     left, right = (jnp.asarray(rng.uniform(size=(1, 32, 32, 3)), jnp.float32) for _ in range(2))
-    np.testing.assert_allclose(model.apply({"params": grown}, left, right)["disparity"],
-                               plain_model.apply({"params": plain_params}, left, right)["disparity"],
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        model.apply({"params": grown}, left, right)["disparity"],
+        plain_model.apply({"params": plain_params}, left, right)["disparity"], atol=1e-4)
     # The other way round drops inputs: refused, naming the key.
     folder = write_tiny_weights(tmp_path / "grown", model=wanted)
     with pytest.raises(CheckpointError, match="model.in_view_channels"):
@@ -834,7 +848,8 @@ def test_weights_fine_tune_into_another_mode_window_as_they_are(tmp_path):
     wanted = {**TINY_MODEL, "mode_window": 3, "mode_threshold": 0.5}
     params = backbone_task.pretrained_params(str(folder), wanted)
     assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(plain_params)
-    for got, saved in zip(jax.tree.leaves(params), jax.tree.leaves(plain_params)):
+    for got, saved in zip(jax.tree.leaves(params), jax.tree.leaves(plain_params),
+                          strict=True):
         np.testing.assert_array_equal(got, saved)
     # A parameter-free key beside one that changes the parameters is still refused.
     with pytest.raises(CheckpointError, match="differing model.refine_width\\)"):
@@ -864,9 +879,9 @@ def test_weights_without_the_context_refinement_grow_into_a_model_with_it(tmp_pa
     grown_disparity = model.apply({"params": grown}, left, right)["disparity"]
     assert grown_disparity.shape == (1, 40, 72)
     # Its output layer starts at zero: the grown network computes the old one's disparity.
-    np.testing.assert_allclose(grown_disparity,
-                               plain_model.apply({"params": plain_params}, left, right)["disparity"],
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        grown_disparity, plain_model.apply({"params": plain_params}, left, right)["disparity"],
+        atol=1e-4)
     # Once trained (any non-zero output layer) it changes the disparity.
     nudged = jax.tree.map(lambda v: v, grown)
     nudged["context"]["Conv_0"]["bias"] = np.full((1,), 0.5, np.float32)

@@ -39,7 +39,8 @@ def _perturbed_params(model, inputs, seed=1):
 ])
 def test_untrained_model_returns_backbone_depth(extra, size):
     model = build_model({"features": (4, 8), **extra})
-    inputs = {k: (v[:, : size[0], : size[1]] if np.ndim(v) >= 3 else v) for k, v in _scene().items()}
+    inputs = {k: (v[:, : size[0], : size[1]] if np.ndim(v) >= 3 else v)
+              for k, v in _scene().items()}
     out = jax.jit(model.apply)(jax.jit(model.init)(KEY, **inputs), **inputs)
     assert out["depth"].shape == (2, *size)
     np.testing.assert_array_equal(out["residual"], 0.0)
@@ -55,7 +56,8 @@ def test_refined_depth_scales_exactly_with_focal_times_baseline(mode, k):
     params = _perturbed_params(model, inputs)
     base = jax.jit(model.apply)({"params": params}, **inputs)
     # Same images and disparities; baseline (so focal * baseline) times k: every depth times k.
-    scaled = jax.jit(model.apply)({"params": params}, **dict(inputs, baseline=inputs["baseline"] * k))
+    scaled = jax.jit(model.apply)({"params": params},
+                                  **dict(inputs, baseline=inputs["baseline"] * k))
     assert float(jnp.max(jnp.abs(base["residual"]))) > 1e-3  # the network really acts
     np.testing.assert_allclose(scaled["depth"], k * base["depth"], rtol=2e-5, atol=1e-6)
     assert not np.allclose(base["depth"], base["depth_backbone"], rtol=1e-3)
@@ -93,7 +95,8 @@ def test_log_ratio_output_is_identity_at_init_positive_and_equivariant():
     np.testing.assert_allclose(out["residual"], expected, rtol=1e-5, atol=1e-6)
     ratio = out["depth"] / out["depth_backbone"]
     assert float(ratio.max()) <= np.exp(MAX_LOG_RATIO) * 1.0001
-    scaled = jax.jit(model.apply)({"params": params}, **dict(inputs, baseline=inputs["baseline"] * 3))
+    scaled = jax.jit(model.apply)({"params": params},
+                                  **dict(inputs, baseline=inputs["baseline"] * 3))
     np.testing.assert_allclose(scaled["depth"], 3 * out["depth"], rtol=2e-5)
 
 
@@ -102,7 +105,8 @@ def test_backbone_valid_input_is_used():
     inputs = _scene()
     params = _perturbed_params(model, inputs)
     a = jax.jit(model.apply)({"params": params}, **inputs)["depth"]
-    b = jax.jit(model.apply)({"params": params}, **dict(inputs, backbone_valid=1 - inputs["backbone_valid"]))["depth"]
+    b = jax.jit(model.apply)(
+        {"params": params}, **dict(inputs, backbone_valid=1 - inputs["backbone_valid"]))["depth"]
     assert float(jnp.max(jnp.abs(a - b))) > 1e-4
 
 
@@ -113,7 +117,8 @@ def test_backbone_valid_input_is_used():
     ({"max_input_depth": -1.0}, "max_input_depth must be > 0"),
     ({"normalization": "batch"}, "normalization must be one of"),
     ({"residual_activation": "softplus"}, "residual_activation must be one of"),
-    ({"residual_activation": "expm1", "mode": "additive"}, "needs config.model.mode='multiplicative'"),
+    ({"residual_activation": "expm1", "mode": "additive"},
+     "needs config.model.mode='multiplicative'"),
 ])
 def test_build_model_rejects_bad_config(config, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):

@@ -9,9 +9,9 @@ import shutil
 
 import numpy as np
 import pytest
-
 from _tiny_backbone import random_params
 from _train_fakes import FakeTrainIterator, fake_examples
+
 from drjax import checkpoints, cli, lineage, weights_folder
 from drjax.backbones import learned
 from drjax.configuration import load_config
@@ -86,10 +86,10 @@ def test_backbone_package_step_packages_that_checkpoint(backbone_runs, tmp_path)
     _, params2, _ = learned.load(str(tmp_path / "at2"))
     _, params_latest, _ = learned.load(str(tmp_path / "latest"))
     restored2, _ = checkpoints.restore_params(stage1, step=2)
-    for a, b in zip(_leaves(params2), _leaves(restored2)):
+    for a, b in zip(_leaves(params2), _leaves(restored2), strict=True):
         np.testing.assert_array_equal(a, b)
     assert any(not np.array_equal(a, b)
-               for a, b in zip(_leaves(params2), _leaves(params_latest)))
+               for a, b in zip(_leaves(params2), _leaves(params_latest), strict=True))
     for manifest in (at2, latest):
         assert not MACHINE.search(json.dumps(manifest)), manifest
 
@@ -191,9 +191,10 @@ def test_refiner_package_step_and_a_flat_init_from(tmp_path):
     params4 = pretrained.load_params(tmp_path / "at4", load_config(f"{CONFIGS}/smoke.py").model)
     restored4, _ = checkpoints.restore_params(run, step=4)
     latest, _ = checkpoints.restore_params(run)
-    for a, b in zip(_leaves(params4), _leaves(restored4)):
+    for a, b in zip(_leaves(params4), _leaves(restored4), strict=True):
         np.testing.assert_array_equal(a, b)
-    assert any(not np.array_equal(a, b) for a, b in zip(_leaves(params4), _leaves(latest)))
+    assert any(not np.array_equal(a, b)
+               for a, b in zip(_leaves(params4), _leaves(latest), strict=True))
     with pytest.raises(InputError, match=r"no checkpoint of step 5 .*steps kept: 4, 6"):
         pretrained.package(run, tmp_path / "none", step=5)
     # Fine-tuned from the run: a flat list naming it relative to the run area.

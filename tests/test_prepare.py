@@ -1,7 +1,6 @@
 """`drjax prepare`: TFDS shards from nothing, deterministic splits, atomic and restartable."""
 
 import os
-import pathlib
 import signal
 import subprocess
 import sys
@@ -9,13 +8,13 @@ import time
 
 import numpy as np
 import pytest
+from _paths import MIDDLEBURY_V2  # noqa: E402
 
 from drjax.cli import main
 from drjax.data import pipeline
 from drjax.data.prepare import assign_splits, prepare_dataset
 from drjax.errors import InputError
 
-from _paths import MIDDLEBURY_V2  # noqa: E402
 TINY = dict(
     num_examples=6, height=48, width=96, focal=120.0, backbone_options={"num_disparities": 16}
 )

@@ -7,8 +7,8 @@ import shutil
 import jax
 import numpy as np
 import pytest
-
 from _train_fakes import FakeTrainIterator, fake_examples
+
 from drjax import checkpoints, cli, lineage
 from drjax.configuration import load_config
 from drjax.errors import CheckpointError

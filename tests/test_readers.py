@@ -4,6 +4,7 @@ import pathlib
 
 import numpy as np
 import pytest
+from _paths import MIDDLEBURY_V2  # noqa: E402
 
 from drjax.data import formats
 from drjax.data.example import StereoExample
@@ -11,7 +12,6 @@ from drjax.data.readers import open_reader
 from drjax.errors import ConfigError, InputError
 from drjax.geometry import Calibration
 
-from _paths import MIDDLEBURY_V2  # noqa: E402
 H, W = 6, 8
 
 

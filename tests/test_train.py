@@ -10,9 +10,9 @@ import time
 import jax
 import numpy as np
 import pytest
+from _train_fakes import FakeTrainIterator, fake_examples, make_batch
 from tensorboardX.proto import event_pb2
 
-from _train_fakes import FakeTrainIterator, fake_examples, make_batch
 from drjax import checkpoints, cli, loading, train, train_metrics
 from drjax.configuration import load_config
 from drjax.errors import CheckpointError, ConfigError, DrjaxError, InputError
@@ -41,7 +41,7 @@ def final_params(workdir):
 def assert_identical(a, b):
     leaves_a, leaves_b = jax.tree.leaves(a), jax.tree.leaves(b)
     assert len(leaves_a) == len(leaves_b)
-    for x, y in zip(leaves_a, leaves_b):
+    for x, y in zip(leaves_a, leaves_b, strict=True):
         np.testing.assert_array_equal(x, y)
 
 

@@ -23,7 +23,7 @@ def test_interpolate_is_each_leaf_between_the_two():
     for alpha, expected in ((0.0, start), (1.0, end)):
         got = weights_folder.interpolate(start, end, alpha)
         assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(got),
-                                                         jax.tree.leaves(expected)))
+                                                         jax.tree.leaves(expected), strict=True))
     with pytest.raises(ValueError, match="alpha"):
         weights_folder.interpolate(start, end, 1.5)
     with pytest.raises(ValueError, match="shapes"):
@@ -41,7 +41,8 @@ def test_the_command_writes_weights_that_load_and_name_both_ends(tmp_path, capsy
     _, a, _ = learned.load(start)
     _, b, _ = learned.load(end)
     _, mid, manifest = learned.load(out)
-    for x, y, z in zip(jax.tree.leaves(a), jax.tree.leaves(b), jax.tree.leaves(mid)):
+    for x, y, z in zip(jax.tree.leaves(a), jax.tree.leaves(b), jax.tree.leaves(mid),
+                       strict=True):
         np.testing.assert_allclose(z, 0.25 * np.asarray(x) + 0.75 * np.asarray(y), atol=1e-6)
     record = json.loads((out / learned.MANIFEST_NAME).read_text())
     assert record["interpolation"]["alpha"] == 0.75 and record["stage"] == "7"

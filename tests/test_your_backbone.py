@@ -246,7 +246,8 @@ def test_a_backbone_as_python(files, capsys, monkeypatch):
     matched = example["backbone_valid"] > 0
     # the block matcher finds the scene's disparity on most pixels it matched
     assert np.mean(np.abs(example["disparity_backbone"] - truth)[matched] < 1.5) > 0.6
-    assert sorted(p.name for p in (out / "depth").glob("*.npy")) == ["000000_10.npy", "000001_10.npy"]
+    assert sorted(p.name for p in (out / "depth").glob("*.npy")) == ["000000_10.npy",
+                                                                      "000001_10.npy"]
 
 
 # --- bad input: one clear error, nothing written --------------------------------------------------

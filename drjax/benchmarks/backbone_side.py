@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import time
 
+# isort: off
 import drjax  # noqa: F401  (applies the fast XLA CPU flags before jax starts)
 import numpy as np
+# isort: on
 
 if __package__:
     from . import workload as wl

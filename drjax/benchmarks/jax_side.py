@@ -5,11 +5,13 @@ from __future__ import annotations
 import functools
 import time
 
+# isort: off
 import drjax  # noqa: F401  (applies the fast XLA CPU flags before jax starts)
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+# isort: on
 
 from drjax import losses
 from drjax.models import DepthRefiner, UNet

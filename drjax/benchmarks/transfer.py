@@ -81,7 +81,8 @@ def main(argv=None) -> int:
 
     backbones = {
         "sgbm": "sgbm",
-        "learned": from_callable(lambda l, r: learned(l, r), max_disparity=192, name="learned"),
+        "learned": from_callable(lambda left, right: learned(left, right), max_disparity=192,
+                                 name="learned"),
         "learned+bias": from_callable(biased, max_disparity=192, name="learned+bias"),
     }
     worlds = {"synthetic": {"sgbm": 90, "learned": 91, "learned+bias": 91}}
@@ -122,7 +123,6 @@ def main(argv=None) -> int:
                         num_examples=args.finetune_pairs, height=192, width=384, seed=92,
                         test_fraction=0.0, workers=2)
         timings["prepare synthetic-sgbm-seed92"] = round(time.time() - start, 1)
-    from drjax.train import train_and_evaluate
 
     config = _common.load_config("synthetic_paper_finetune")
     config.data.dir = str(ft_data)

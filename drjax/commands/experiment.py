@@ -124,9 +124,8 @@ def run_paper(args, overrides) -> int:
     import pathlib
     import sys
 
-    from drjax.experiments import paper, results
-
     from drjax.errors import ConfigError
+    from drjax.experiments import paper, results
 
     if args.runs is not None and args.arms is not None:
         raise ConfigError("--runs and --arms both choose what trains; give one of them")

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 
 def configure(parser):
-    parser.add_argument("--checkpoint", required=True, help="training workdir (drjax train --workdir)")
+    parser.add_argument("--checkpoint", required=True,
+                        help="training workdir (drjax train --workdir)")
     parser.add_argument("--out", required=True, help="file to write, e.g. refiner.jax (+ .json)")
     parser.add_argument("--platforms", default="cpu,cuda,tpu",
-                        help="comma-separated platforms the artifact runs on (default: cpu,cuda,tpu)")
+                        help="comma-separated platforms the artifact runs on "
+                             "(default: cpu,cuda,tpu)")
     parser.add_argument("--with-backbone", action="store_true",
                         help="export one function from the rectified pair and calibration to "
                              "refined depth, with the learned backbone (DrStereo) in front of "

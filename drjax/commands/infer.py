@@ -12,8 +12,10 @@ def configure(parser):
                         help="training workdir (drjax train --workdir), refiner weights folder "
                         "(drjax refiner package), or 'shipped': the pretrained refiner drjax "
                         "ships, trained on the learned backbone")
-    parser.add_argument("--left", required=True, help="glob of left images, e.g. 'scenes/*/im0.png'")
-    parser.add_argument("--right", required=True, help="glob of right images, matched to the left ones")
+    parser.add_argument("--left", required=True,
+                        help="glob of left images, e.g. 'scenes/*/im0.png'")
+    parser.add_argument("--right", required=True,
+                        help="glob of right images, matched to the left ones")
     calib = parser.add_argument_group("calibration (a file, or --focal and --baseline)")
     calib.add_argument("--calib", help="KITTI calib_cam_to_cam.txt or Middlebury calib.txt "
                        "(a glob with wildcards gives one file per pair)")
@@ -21,7 +23,8 @@ def configure(parser):
     calib.add_argument("--baseline", type=float, help="baseline, metres")
     calib.add_argument("--doffs", type=float, default=0.0, help="principal-point offset, pixels")
     source = parser.add_mutually_exclusive_group()
-    source.add_argument("--disparity", help="glob of backbone disparity maps (.pfm, .npy, KITTI .png)")
+    source.add_argument("--disparity",
+                        help="glob of backbone disparity maps (.pfm, .npy, KITTI .png)")
     source.add_argument("--backbone", choices=["sgbm", "learned"], default=None,
                         help="compute the backbone disparity (default when --disparity is "
                         "absent: the backbone the checkpoint was trained on, else sgbm)")
@@ -29,7 +32,8 @@ def configure(parser):
                         help="--backbone learned: a weights folder or backbone training workdir "
                         "(default: the one the refiner was trained on, else the shipped weights)")
     parser.add_argument("--max-disparity", type=int, default=None,
-                        help="SGBM search range in pixels (default: the calibration's ndisp or 128)")
+                        help="SGBM search range in pixels "
+                        "(default: the calibration's ndisp or 128)")
     parser.add_argument("--out", required=True, help="output folder (created if missing)")
     parser.add_argument("--format", default=",".join(["npy", "png16", "pfm", "ply", "preview"]),
                         help=FORMAT_HELP)

@@ -36,7 +36,8 @@ USED = {
     "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_world)": (70,),
     "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_long; half of "
     "the shipped stage 21)": (71,),
-    "backbone training data, 70 % classic (configs/backbone_synthetic.py:stage=rich_refresh)": (73,),
+    "backbone training data, 70 % classic "
+    "(configs/backbone_synthetic.py:stage=rich_refresh)": (73,),
     "backbone training data, rich world (configs/backbone_synthetic.py:stage=rich_even; the "
     "other half of stage 21)": (74,),
     "validation of rich-world backbones (80: rich world, 81-83: classic world)": (80, 81, 82, 83),

@@ -46,7 +46,8 @@ def build_model(model_config: Mapping) -> DepthRefiner:
         )
     max_input_depth = values.get("max_input_depth")
     if max_input_depth is not None and not float(max_input_depth) > 0:
-        raise ConfigError(f"config.model.max_input_depth must be > 0 or None, got {max_input_depth}")
+        raise ConfigError(
+            f"config.model.max_input_depth must be > 0 or None, got {max_input_depth}")
     activation = values.get("residual_activation", "linear")
     if activation not in RESIDUAL_ACTIVATIONS:
         raise ConfigError(f"config.model.residual_activation must be one of "

@@ -37,7 +37,8 @@ class Upsample2x(nn.Module):
         flat = jnp.transpose(flipped, (2, 0, 1, 3)).reshape(channels, 4 * self.features)
         y = jnp.dot(x.reshape(-1, channels), flat.astype(x.dtype))
         y = y.reshape(batch, height, width, 2, 2, self.features)
-        y = jnp.transpose(y, (0, 1, 3, 2, 4, 5)).reshape(batch, 2 * height, 2 * width, self.features)
+        y = jnp.transpose(y, (0, 1, 3, 2, 4, 5)).reshape(
+            batch, 2 * height, 2 * width, self.features)
         return y + bias.astype(x.dtype)
 
 

@@ -56,7 +56,7 @@ class UNet(nn.Module):
             skips.append(x)
             x = max_pool_2x2(x)
         x = ConvBlock(self.features[-1], self.normalization)(x)
-        for width, skip in zip(reversed(self.features[:-1]), reversed(skips)):
+        for width, skip in zip(reversed(self.features[:-1]), reversed(skips), strict=True):
             x = Upsample2x(width)(x)
             x = jnp.concatenate([x, skip], axis=-1)
             x = ConvBlock(width, self.normalization)(x)

@@ -273,7 +273,7 @@ def grow_params(params, model, seed: int = 0):
         old = np.asarray(old)
         if old.shape == new.shape:
             return old
-        if old.ndim != new.ndim or any(o > n for o, n in zip(old.shape, new.shape)):
+        if old.ndim != new.ndim or any(o > n for o, n in zip(old.shape, new.shape, strict=True)):
             raise CheckpointError(f"cannot grow a parameter of shape {old.shape} to {new.shape}")
         grown = np.zeros(new.shape, old.dtype)
         grown[tuple(slice(0, size) for size in old.shape)] = old
