@@ -12,7 +12,7 @@ from _tiny_backbone import write_tiny_weights
 
 from drjax import cli, evaluate
 from drjax.errors import ConfigError, InputError
-from drjax.experiments import _common, analysis, paper, paper_report
+from drjax.experiments import _common, analysis, paper, paper_records, paper_report
 from drjax.models import build_model
 
 
@@ -146,9 +146,9 @@ def test_parse_runs_keeps_the_grid_order():
 
 def test_records_name_no_machine_path_and_keep_the_rows():
     rows_ = rows([1.0, 2.5])
-    assert paper.expand_rows(paper.compact_rows(rows_)) == rows_
+    assert paper_records.expand_rows(paper_records.compact_rows(rows_)) == rows_
     elsewhere = "/" + "/".join(("elsewhere", "me", "w"))  # built from parts: no path in a file
-    text = paper._portable({"command": "drjax experiment paper --out /tmp/x/out --arms M",
+    text = paper_records.portable({"command": "drjax experiment paper --out /tmp/x/out --arms M",
                             "n": [1.5, elsewhere]})
     assert text == {"command": "drjax experiment paper --out out --arms M", "n": [1.5, "w"]}
 
@@ -162,10 +162,11 @@ def test_parse_arms_keeps_the_arm_order_and_the_budget_takes_auto():
 
 def test_a_run_folder_of_another_recipe_is_refused_naming_the_difference(tmp_path):
     recipe = {"arm": "M", "steps": 4000, "backbone_weights": "abc", "config_hash": "1"}
-    paper.require_recipe(tmp_path, recipe)
-    paper.require_recipe(tmp_path, dict(recipe))  # the same recipe: accepted
+    paper_records.require_recipe(tmp_path, recipe)
+    paper_records.require_recipe(tmp_path, dict(recipe))  # the same recipe: accepted
     with pytest.raises(InputError) as caught:
-        paper.require_recipe(tmp_path, {**recipe, "backbone_weights": "def", "steps": 2000})
+        paper_records.require_recipe(tmp_path,
+                                     {**recipe, "backbone_weights": "def", "steps": 2000})
     text = str(caught.value)
     assert "backbone_weights: 'abc' there, 'def' now" in text
     assert "steps: 4000 there, 2000 now" in text

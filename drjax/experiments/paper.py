@@ -21,13 +21,14 @@ crosscal/,
 PAPER.md and paper_comparisons.json. Every step is skipped when its output exists, so rerunning
 the same command resumes; a run folder made with another recipe is refused, naming the change.
 
-Records (RECORDS, by default DOCS/paper_runs with --publish, or --records DIR): the small,
-portable, committed result of every finished run, so that the grid can be spread over sessions
-that keep nothing but the git repository: budget/ (curve.json, recipe.json, run.json),
-backbone/ (the backbone alone on the sealed set), <arm>/seed<k>/ (recipe.json, run.json,
-sealed.json: its per-image sealed scores as columns), O/lr<rate>/ (each learning-rate
-candidate's validation.json, so the choice can be spread over sessions), O/learning_rate.json,
-M/figures.json, ship/ (arm M against the shipped refiner on validation scenes: decision.json).
+Records (RECORDS, by default DOCS/paper_runs with --publish, or --records DIR; written and read
+by drjax.experiments.paper_records): the small, portable, committed result of every finished
+run, so that the grid can be spread over sessions that keep nothing but the git repository:
+budget/ (curve.json, recipe.json, run.json), backbone/ (the backbone alone on the sealed set),
+<arm>/seed<k>/ (recipe.json, run.json, sealed.json: its per-image sealed scores as columns),
+O/lr<rate>/ (each learning-rate candidate's validation.json, so the choice can be spread over
+sessions), O/learning_rate.json, M/figures.json, ship/ (arm M against the shipped refiner on
+validation scenes: decision.json).
 A run whose record exists is skipped (a record of another recipe or backbone is refused, naming
 the difference); `--runs M:0,A:1` trains only those runs; the tables cover the whole grid, a
 missing (arm, seed) stated as "not run yet".
@@ -46,6 +47,14 @@ from typing import Any
 from drjax import evaluate
 from drjax.errors import ConfigError, InputError
 from drjax.experiments import _common, seeds
+from drjax.experiments.paper_records import (
+    plain,
+    portable,
+    read_record,
+    recipe_difference,
+    require_recipe,
+    write_record,
+)
 from drjax.experiments.paper_report import SMOKE_LABEL
 
 ARMS = ("M", "A", "A_s", "O", "O+M")
@@ -137,12 +146,6 @@ def parse_budget(text: str | int | None) -> int | str:
         raise ConfigError(f"--budget: {text!r} is neither a positive step count nor 'auto'; "
                           "choose N (optimizer steps, e.g. 4000) or auto")
     return value
-
-
-def recipe_difference(recorded: dict, wanted: dict) -> list[str]:
-    """The keys on which two recipes differ, as "key: X there, Y now" (empty: the same)."""
-    return [f"{key}: {recorded.get(key)!r} there, {wanted.get(key)!r} now"
-            for key in sorted(set(recorded) | set(wanted)) if recorded.get(key) != wanted.get(key)]
 
 
 def config_hash(config) -> str:
@@ -289,17 +292,17 @@ class Paper:
         (None for O and O+M while O's learning rate is not chosen yet)."""
         if arm in ("M", "A", "A_s"):
             config = self.refiner_config(REFINER_MODES[arm], seed=seed, steps=steps, data_dir="")
-            return _plain(self.recipe(config, arm=arm, seed=seed))
+            return plain(self.recipe(config, arm=arm, seed=seed))
         choice = self.known_rate(steps)
         if choice is None:
             return None
         rate = float(choice["chosen"])
-        one_step = _plain(self.recipe(self.one_step_config(seed, steps, rate, data_dir=""),
+        one_step = plain(self.recipe(self.one_step_config(seed, steps, rate, data_dir=""),
                                       arm="O", seed=seed, learning_rate=rate))
         if arm == "O":
             return one_step
         config = self.refiner_config(REFINER_MODES[arm], seed=seed, steps=steps, data_dir="")
-        return _plain(self.recipe(config, arm=arm, seed=seed, one_step=one_step))
+        return plain(self.recipe(config, arm=arm, seed=seed, one_step=one_step))
 
     def rate_key(self, steps: int) -> dict[str, Any]:
         return {"steps": int(steps), "backbone_weights": self.weights(),
@@ -335,7 +338,7 @@ class Paper:
         every = max(1, longest // points)
         extra = [f"train.checkpoint_every={every}",
                  f"train.keep_checkpoints={longest // every + 1}"]
-        recipe = _plain(self.recipe(
+        recipe = plain(self.recipe(
             self.refiner_config(REFINER_MODES["M"], seed=0, steps=longest, data_dir="",
                                 extra=extra),
             arm="M (budget curve)", seed=0, validation_seed=seeds.BUDGET_VALIDATION_SEED))
@@ -436,7 +439,7 @@ class Paper:
         spread over sessions, else trained, scored and recorded."""
         validation = {"seed": seeds.LEARNING_RATE_VALIDATION_SEED,
                       "pairs": self.sizes.validation_pairs, "max_depth": float(self.max_depth)}
-        recipe = {**_plain(self.recipe(self.one_step_config(0, steps, rate, data_dir=""),
+        recipe = {**plain(self.recipe(self.one_step_config(0, steps, rate, data_dir=""),
                                        arm="O", seed=0, learning_rate=rate)),
                   "validation": validation}
         record = None if self.records is None else self.records / "O" / f"lr{rate:g}"
@@ -454,7 +457,7 @@ class Paper:
     def _record_rate(self, choice: dict[str, Any]) -> None:
         if self.records is not None and not (self.records / "O" / "learning_rate.json"
                                              ).is_file():
-            evaluate.write_json(self.records / "O" / "learning_rate.json", _portable(choice))
+            evaluate.write_json(self.records / "O" / "learning_rate.json", portable(choice))
 
     def one_step_run(self, seed: int, steps: int, rate: float, name: str) -> pathlib.Path:
         config = self.one_step_config(seed, steps, rate)
@@ -466,21 +469,6 @@ class Paper:
         first, and seed 0 of the chosen rate is the run the choice trained."""
         rate, _ = self.learning_rate(steps)
         return self.one_step_run(seed, steps, rate, f"O_lr{rate:g}")
-
-
-def require_recipe(run_dir: pathlib.Path, recipe: dict[str, Any]) -> None:
-    """Writes run_dir/recipe.json, or refuses (InputError naming what changed) a run folder
-    made with another recipe or backbone, so it is never mixed into a table."""
-    path = pathlib.Path(run_dir) / "recipe.json"
-    wanted = json.loads(json.dumps(recipe))
-    if path.is_file():
-        recorded = json.loads(path.read_text())
-        changed = recipe_difference(recorded, wanted)
-        if changed:
-            raise InputError("holds a run made with another recipe (" + "; ".join(changed)
-                             + "); use another --out or delete this folder", run_dir)
-        return
-    evaluate.write_json(path, wanted)
 
 
 def backbone_scores(data_dir, max_depth: float, progress: bool = True, on_image=None):
@@ -521,98 +509,6 @@ def sealed_scores(run_dir: pathlib.Path, data_dir: str, *, workdir=None, max_dep
 def _wall_seconds(run_dir: pathlib.Path) -> float:
     path = run_dir / "run.json"
     return float(json.loads(path.read_text())["wall_seconds"]) if path.is_file() else 0.0
-
-
-# --- records: the committed, portable result of each finished run ------------------------------
-
-def _plain(tree):
-    """`tree` as JSON reads it back (tuples as lists), so that recipes compare equal."""
-    return json.loads(json.dumps(tree, default=str))
-
-
-def _portable(tree):
-    """`tree` (JSON) naming no machine's paths (drjax.experiments.paper records): each absolute
-    path relative to the current folder when inside it, else its last name."""
-    from drjax import weights_folder
-
-    return weights_folder.portable(tree)
-
-
-def compact_rows(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Per-image rows as {"ids": [...], "columns": {name: [...]}} (floats to 7 digits)."""
-    names = list(rows[0]) if rows else []
-
-    def value(v):
-        return float(f"{v:.7g}") if isinstance(v, float) else v
-
-    return {"ids": [row["id"] for row in rows],
-            "columns": {name: [value(row[name]) for row in rows] for name in names
-                        if name != "id"}}
-
-
-def expand_rows(table: dict[str, Any]) -> list[dict[str, Any]]:
-    columns = table["columns"]
-    return [{"id": image, **{name: values[i] for name, values in columns.items()}}
-            for i, image in enumerate(table["ids"])]
-
-
-def _columns_json(key: dict[str, Any], table: dict[str, Any]) -> str:
-    """sealed.json, one line per column (600 images: about 80 KB, diffs stay readable)."""
-    lines = [f'  "{name}": {json.dumps(values, separators=(",", ":"))}'
-             for name, values in table["columns"].items()]
-    return ('{"key": ' + json.dumps(key) + ',\n "table": {"ids": '
-            + json.dumps(table["ids"], separators=(",", ":")) + ',\n "columns": {\n'
-            + ",\n".join(lines) + "}}}\n")
-
-
-def recipe_hash(recipe: dict[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(_plain(recipe), sort_keys=True).encode()).hexdigest()[:16]
-
-
-def read_record(folder: pathlib.Path, recipe: dict[str, Any]) -> dict[str, Any] | None:
-    """The record in `folder` ({"recipe", "run", "rows" when it has sealed scores}), None when
-    there is none (or it is unfinished); InputError naming the difference for a record of
-    another recipe or backbone weights."""
-    folder = pathlib.Path(folder)
-    if not (folder / "recipe.json").is_file() or not (folder / "run.json").is_file():
-        return None
-    recorded = json.loads((folder / "recipe.json").read_text())
-    changed = recipe_difference(recorded, _plain(recipe))
-    if changed:
-        raise InputError("holds a record made with another recipe (" + "; ".join(changed)
-                         + "); it is not mixed into these tables: use another --records folder "
-                         "or delete this record", folder)
-    record = {"recipe": recorded, "run": json.loads((folder / "run.json").read_text())}
-    if (folder / "sealed.json").is_file():
-        record["rows"] = expand_rows(json.loads((folder / "sealed.json").read_text())["table"])
-    return record
-
-
-def write_record(folder: pathlib.Path, *, recipe: dict[str, Any], run_dir: pathlib.Path | None,
-                 paper: Paper, rows=None, files: dict[str, Any] | None = None) -> None:
-    """Writes a finished run's record into `folder` (run.json last: a record without it is
-    unfinished): its recipe, its time and machine from run_dir/run.json, `rows` compacted."""
-    folder = pathlib.Path(folder)
-    recipe = _plain(recipe)
-    for name, content in (files or {}).items():
-        evaluate.write_json(folder / name, _portable(content))
-    if rows is not None:
-        evaluate.write_text_atomic(folder / "sealed.json",
-                                   _columns_json(paper.sealed_key(), compact_rows(rows)))
-    evaluate.write_json(folder / "recipe.json", recipe)
-    source = {}
-    if run_dir is not None and (pathlib.Path(run_dir) / "run.json").is_file():
-        source = json.loads((pathlib.Path(run_dir) / "run.json").read_text())
-    sessions = source.get("sessions", [])
-    from drjax.experiments.results import hardware
-
-    run = {"arm": recipe.get("arm"), "training_seed": recipe.get("training_seed"),
-           "steps": recipe.get("steps"), "wall_seconds": float(source.get("wall_seconds", 0.0)),
-           "machine": sessions[-1]["machine"] if sessions else hardware(),
-           "command": source.get("command", paper.command), "recipe_hash": recipe_hash(recipe),
-           "backbone_weights": recipe.get("backbone_weights"), "quick": paper.quick,
-           "sessions": sessions}
-    evaluate.write_json(folder / "run.json", _portable(run))
 
 
 def collect_run(paper: Paper, arm: str, seed: int, steps: int) -> dict[str, Any] | None:
@@ -685,7 +581,7 @@ def m_figures(paper: Paper, workdir: pathlib.Path) -> dict[str, Any]:
     if path.is_file() and json.loads(path.read_text())["key"] == key:
         figures = json.loads(path.read_text())
         if paper.records is not None:
-            evaluate.write_json(paper.records / "M" / "figures.json", _portable(figures))
+            evaluate.write_json(paper.records / "M" / "figures.json", portable(figures))
         return figures
     sealed = paper.sealed()
     pool, rows, surface = analysis.PixelPool(), analysis.ShadingRows(3), analysis.SurfacePool()
@@ -715,7 +611,7 @@ def m_figures(paper: Paper, workdir: pathlib.Path) -> dict[str, Any]:
                "crosscal": cross}
     evaluate.write_json(path, figures)
     if paper.records is not None:
-        evaluate.write_json(paper.records / "M" / "figures.json", _portable(figures))
+        evaluate.write_json(paper.records / "M" / "figures.json", portable(figures))
     return figures
 
 
