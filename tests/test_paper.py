@@ -40,7 +40,7 @@ def test_the_budget_is_the_first_step_whose_last_quarter_gained_under_one_percen
 
 
 def test_a_curve_that_sits_flat_before_it_falls_is_not_converged_at_its_start():
-    # The shape of M's first 8000-step curve (docs/RESULTS.md): flat to 4000, then falling as
+    # The shape of M's first 8000-step curve (docs/PAPER_RUNS.md): flat to 4000, then falling as
     # the learning rate decays. Every quarter up to 4000 gained < 1 %, but only from 6000 on is
     # the error within 1 % of the lowest (2.125 * 1.01 = 2.146).
     steps = list(range(500, 8001, 500))
@@ -498,3 +498,13 @@ def test_learning_rate_candidates_are_recorded_one_by_one_so_a_killed_choice_res
     assert choice["metrics"]["0.0001"] == pytest.approx(first)
     assert any("O_lr0.0003" in path for path in trained)
     assert any("O_lr0.0001" in path for path in trained) == (choice["chosen"] == 1e-4)
+
+
+def test_the_page_shows_the_whole_grid_command_without_runs():
+    shown = paper_report.whole_grid_command(
+        "drjax experiment paper --out ../runs/paper/out --publish docs/learned --budget auto "
+        "--runs A:1")
+    assert shown == ("drjax experiment paper --out ../runs/paper/out --publish docs/learned "
+                     "--budget auto")
+    assert paper_report.whole_grid_command("drjax experiment paper --runs=M:0 --quick") == \
+        "drjax experiment paper --quick"

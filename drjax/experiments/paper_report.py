@@ -4,12 +4,14 @@
 - `arm_metrics`: an arm's mean +- standard error over training seeds.
 - `compare`: the paired per-image difference of two arms with its 95 % interval and verdict.
 - `ship_decision`: whether arm M's weights replace the shipped refiner (on validation scenes).
-- `comparisons_json`: docs/learned/paper_comparisons.json; `markdown`: the RESULTS.md section.
+- `comparisons_json`: docs/learned/paper_comparisons.json; `markdown`: the RESULTS.md section;
+  `whole_grid_command`: the command it shows, without `--runs`.
 """
 
 from __future__ import annotations
 
 import math
+import shlex
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -46,7 +48,7 @@ def choose_budget(steps: Sequence[int], errors: Sequence[float], *,
     The second condition is there because a curve can sit flat before it falls: M's first
     8000-step curve on the stage-21 backbone gained under 1 % in every quarter up to step 4000
     and fell only as the learning rate decayed, so the last-quarter test alone chose step 1000,
-    where the refiner had not moved (docs/RESULTS.md, "The first budget curve")."""
+    where the refiner had not moved (docs/PAPER_RUNS.md, "The first budget curve")."""
     steps = [int(s) for s in steps]
     errors = [float(e) for e in errors]
     if len(steps) < 2:
@@ -235,14 +237,17 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
                   "CI runs every step; no number here says anything about the paper.", ""]
     sealed = report["sealed"]
     lines += [
-        "Regenerate (finished runs are reused, unfinished ones resume):", "", "```",
-        details["command"], "```", "",
+        "Regenerate (finished runs are reused from their records; every run of the grid not "
+        "finished yet trains, resuming from its checkpoints; add `--runs ARM:SEED,...` to train "
+        "only those, e.g. one a session, docs/PAPER_RUNS.md):", "", "```",
+        whole_grid_command(details["command"]), "```", "",
         f"Sealed test set: {sealed['pairs']} synthetic pairs of seed(s) "
         f"{', '.join(map(str, sealed['seeds']))} (used for these tables only; docs/RESULTS.md "
         f"§ Seeds). Training scenes: seed {details['seeds']['training']}; choices (budget, O's "
         f"learning rate) on validation seeds {details['seeds']['validation']}. Backbone weights "
         f"{details['backbone_weights']}. Machine: {details['machine']}. Mean ± standard error "
-        "over training seeds; per-image means over pixels <= 100 m.", "",
+        "over training seeds (over the sealed images for the backbone and for an arm with one "
+        "seed); per-image means over pixels <= 100 m.", "",
         header, rule, "| backbone | " + " | ".join(_cell(n, base[n]) for n in names) + " |"]
     not_run = report.get("not_run_yet", {}).get("runs", {})
     order = ("M", "A", "A_s", "O", "O+M")
@@ -379,6 +384,21 @@ def replace_section(text: str, section: str) -> str:
 def published_section(text: str) -> str | None:
     start, end = text.find(START), text.find(END)
     return text[start + len(START):end].strip("\n") if 0 <= start < end else None
+
+
+def whole_grid_command(command: str) -> str:
+    """`command` (a `drjax experiment paper` command line) without its `--runs` option: the
+    command that regenerates the tables and finishes the whole grid."""
+    words, kept = shlex.split(command), []
+    skip = False
+    for word in words:
+        if skip:
+            skip = False
+        elif word == "--runs":
+            skip = True
+        elif not word.startswith("--runs="):
+            kept.append(word)
+    return shlex.join(kept)
 
 
 def carry_over(old: str, text: str) -> str:
