@@ -63,7 +63,8 @@ REFINER_MODES = {"M": "multiplicative", "A": "additive_naive", "A_s": "additive"
 REFINER_CONFIG = "synthetic_paper"
 # The schedule of configs/refiner_pretrain.py's first stage (the shipped refiner's start), and
 # GroupNorm in the U-Net: without it M from random weights gained 3.4 % in 8000 steps on the
-# stage-21 backbone, with it 7.1 % in 1000 (validation seed 100; docs/PAPER_RUNS.md, "Normalisation").
+# stage-21 backbone, with it 7.1 % in 1000 (validation seed 100; docs/PAPER_RUNS.md,
+# "Normalisation").
 RECIPE_OVERRIDES = ("train.warmup_steps=100", "train.log_every=50", "train.checkpoint_every=250",
                     "model.normalization=group")
 ONE_STEP_LEARNING_RATES = (3e-5, 1e-4, 3e-4)
