@@ -4,6 +4,7 @@ arm's model, the bad-input errors, and the quick mode end to end (with its resum
 import copy
 import json
 import math
+import pathlib
 
 import jax
 import numpy as np
@@ -498,6 +499,33 @@ def test_learning_rate_candidates_are_recorded_one_by_one_so_a_killed_choice_res
     assert choice["metrics"]["0.0001"] == pytest.approx(first)
     assert any("O_lr0.0003" in path for path in trained)
     assert any("O_lr0.0001" in path for path in trained) == (choice["chosen"] == 1e-4)
+
+
+def test_the_learning_rate_candidates_train_a_quarter_of_the_budget_and_o0_the_whole(
+        tmp_path):
+    full = paper.Paper(out=tmp_path / "full")
+    assert full.sweep_steps(6500) == 1625 and full.rate_key(6500)["sweep_steps"] == 1625
+    assert paper.Paper(out=tmp_path / "quick", quick=True).sweep_steps(8) == 8
+
+
+@pytest.mark.slow
+def test_a_shortened_sweep_trains_o0_again_at_the_whole_budget(quick, tmp_path, monkeypatch):
+    import dataclasses
+
+    monkeypatch.setattr(paper, "QUICK", dataclasses.replace(paper.QUICK, sweep_fraction=2))
+    trained, real_train = [], _common.train
+    monkeypatch.setattr(_common, "train", lambda config, workdir, *a, **k: (
+        trained.append((pathlib.Path(workdir).parent.parent.name, int(config.train.steps))),
+        real_train(config, workdir, *a, **k))[1])
+    records = tmp_path / "records"
+    assert cli.main(fresh(quick, records, tmp_path / "out", "--runs", "O:0")) == 0
+    budget = json.loads((records / "O" / "seed0" / "run.json").read_text())["steps"]
+    assert ("O_sweep_lr0.0001", budget // 2) in trained
+    assert ("O_lr0.0001", budget) in trained
+    choice = json.loads((records / "O" / "learning_rate.json").read_text())
+    assert choice["sweep_steps"] == budget // 2 and choice["steps"] == budget
+    assert json.loads((records / "O" / "lr0.0001" / "run.json").read_text())["steps"] == \
+        budget // 2
 
 
 def test_the_page_shows_the_whole_grid_command_without_runs():

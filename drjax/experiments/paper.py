@@ -7,7 +7,9 @@ learned backbone (its weights hash recorded):
 - A: the paper's naive additive, Z = Z_a + f with f in metres (model.mode "additive_naive");
 - A_s: drjax's calibration-equivariant additive (model.mode "additive");
 - O: one-step, the backbone itself fine-tuned with the depth loss (drjax.experiments.onestep),
-  its learning rate chosen on validation scenes among ONE_STEP_LEARNING_RATES;
+  its learning rate chosen on validation scenes among ONE_STEP_LEARNING_RATES, each candidate
+  trained for a quarter of the budget (Sizes.sweep_fraction; docs/PAPER_RUNS.md, "O's learning
+  rate");
 - O+M: M trained on O's disparities.
 Every arm trains on the same scenes (seeds.PAPER_TRAINING_SEEDS) for the same steps and batch,
 from the same initialisation per training seed, and is scored on the sealed scenes
@@ -68,6 +70,10 @@ REFINER_CONFIG = "synthetic_paper"
 RECIPE_OVERRIDES = ("train.warmup_steps=100", "train.log_every=50", "train.checkpoint_every=250",
                     "model.normalization=group")
 ONE_STEP_LEARNING_RATES = (3e-5, 1e-4, 3e-4)
+# O's learning-rate candidates train budget // SWEEP_FRACTION steps (a cosine of their own):
+# at full length one O candidate is 3.6 h on two CPU cores, the three together longer than the
+# whole rest of the grid. Decided 2026-12-23, before any O run (docs/PAPER_RUNS.md).
+SWEEP_FRACTION = 4
 OTHER_CAMERA = {"focal": 1000.0, "baseline": 0.25}
 RECORDS_NAME = "paper_runs"  # DOCS/paper_runs: the committed records (--publish's default)
 
@@ -87,16 +93,19 @@ class Sizes:
     curve_points: int
     overrides: tuple[str, ...] = ()
     learning_rates: tuple[float, ...] = ONE_STEP_LEARNING_RATES
+    sweep_fraction: int = SWEEP_FRACTION
 
 
 FULL = Sizes(192, 384, train_pairs=1200, validation_pairs=200, sealed_pairs=seeds.SEALED_PAIRS,
              crosscal_pairs=200, max_budget=8000, curve_points=16)
 # Seconds of CPU: a tiny U-Net on a handful of small scenes (a smoke run, never results). One
-# learning rate for O: each candidate compiles its own fine-tuning step, the run's largest cost.
+# learning rate for O, trained at the whole budget so that it is O:0 too: each candidate
+# compiles its own fine-tuning step, the run's largest cost.
 QUICK = Sizes(64, 128, train_pairs=8, validation_pairs=3, sealed_pairs=4, crosscal_pairs=3,
               max_budget=8, curve_points=4, overrides=(
                   "data.crop_size=(32, 64)", "model.features=(8, 16)", "train.batch_size=4",
-                  "train.warmup_steps=2", "train.log_every=2"), learning_rates=(1e-4,))
+                  "train.warmup_steps=2", "train.log_every=2"), learning_rates=(1e-4,),
+              sweep_fraction=1)
 
 
 def parse_arms(text: str | None) -> tuple[str, ...]:
@@ -305,8 +314,13 @@ class Paper:
         config = self.refiner_config(REFINER_MODES[arm], seed=seed, steps=steps, data_dir="")
         return plain(self.recipe(config, arm=arm, seed=seed, one_step=one_step))
 
+    def sweep_steps(self, steps: int) -> int:
+        """The steps each of O's learning-rate candidates trains for a budget of `steps`."""
+        return max(1, int(steps) // self.sizes.sweep_fraction)
+
     def rate_key(self, steps: int) -> dict[str, Any]:
-        return {"steps": int(steps), "backbone_weights": self.weights(),
+        return {"steps": int(steps), "sweep_steps": self.sweep_steps(steps),
+                "backbone_weights": self.weights(),
                 "candidates": list(self.sizes.learning_rates)}
 
     def known_rate(self, steps: int) -> dict[str, Any] | None:
@@ -414,8 +428,8 @@ class Paper:
                        f"train.checkpoint_every={min(250, steps)}"])
 
     def learning_rate(self, steps: int) -> tuple[float, dict[str, Any]]:
-        """O's learning rate: each of sizes.learning_rates trains O's first training seed,
-        the lowest backbone depth error on validation scenes wins
+        """O's learning rate: each of sizes.learning_rates trains O's first training seed for
+        sweep_steps(steps), the lowest backbone depth error on validation scenes wins
         (OUT/runs/O/learning_rate.json)."""
         path = self.out / "runs" / "O" / "learning_rate.json"
         known = self.known_rate(steps)
@@ -425,7 +439,8 @@ class Paper:
         scores = {f"{rate:g}": self.candidate_score(steps, rate)
                   for rate in self.sizes.learning_rates}
         chosen = min(self.sizes.learning_rates, key=lambda r: scores[f"{r:g}"]["depth_error"])
-        choice = {"chosen": chosen, "steps": steps, "backbone_weights": self.weights(),
+        choice = {"chosen": chosen, "steps": steps, "sweep_steps": self.sweep_steps(steps),
+                  "backbone_weights": self.weights(),
                   "candidates": list(self.sizes.learning_rates),
                   "validation": {"seed": seeds.LEARNING_RATE_VALIDATION_SEED,
                                  "pairs": self.sizes.validation_pairs},
@@ -436,19 +451,22 @@ class Paper:
 
     def candidate_score(self, steps: int, rate: float) -> dict[str, float]:
         """O's validation scores (the fine-tuned backbone's summary) at learning rate `rate`,
-        training seed 0: from its record (RECORDS/O/lr<rate>/), so that the candidates can be
-        spread over sessions, else trained, scored and recorded."""
+        training seed 0, sweep_steps(steps) steps: from its record (RECORDS/O/lr<rate>/), so that
+        the candidates can be spread over sessions, else trained, scored and recorded."""
+        sweep = self.sweep_steps(steps)
         validation = {"seed": seeds.LEARNING_RATE_VALIDATION_SEED,
                       "pairs": self.sizes.validation_pairs, "max_depth": float(self.max_depth)}
-        recipe = {**plain(self.recipe(self.one_step_config(0, steps, rate, data_dir=""),
+        recipe = {**plain(self.recipe(self.one_step_config(0, sweep, rate, data_dir=""),
                                        arm="O", seed=0, learning_rate=rate)),
                   "validation": validation}
         record = None if self.records is None else self.records / "O" / f"lr{rate:g}"
         if record is not None and read_record(record, recipe) is not None:
             return json.loads((record / "validation.json").read_text())
-        workdir = self.one_step_run(0, steps, rate, f"O_lr{rate:g}")
+        # At the whole budget the candidate is O:0 itself (one_step reuses its folder).
+        name = f"lr{rate:g}" if sweep == steps else f"sweep_lr{rate:g}"
+        workdir = self.one_step_run(0, sweep, rate, f"O_{name}")
         data = self.validation(seeds.LEARNING_RATE_VALIDATION_SEED, str(workdir),
-                               tag=f"-O-lr{rate:g}")
+                               tag=f"-O-{name.replace('_', '-')}")
         score = backbone_scores(data, self.max_depth, self.progress).summary["backbone"]
         if record is not None:
             write_record(record, recipe=recipe, run_dir=workdir.parent, paper=self,
@@ -467,7 +485,8 @@ class Paper:
 
     def one_step(self, seed: int, steps: int) -> pathlib.Path:
         """Arm O's fine-tuned backbone of training seed `seed`: the learning rate is chosen
-        first, and seed 0 of the chosen rate is the run the choice trained."""
+        first (seed 0 of the chosen rate is the run the choice trained when the candidates
+        train the whole budget, sweep_fraction 1)."""
         rate, _ = self.learning_rate(steps)
         return self.one_step_run(seed, steps, rate, f"O_lr{rate:g}")
 

@@ -323,8 +323,11 @@ def _rate_lines(choice) -> list[str]:
     if choice is None:
         return []
     cells = ", ".join(f"{rate}: {m['depth_error']:.3f} m" for rate, m in choice["metrics"].items())
+    sweep = choice.get("sweep_steps", choice["steps"])
+    trained = (f"each candidate trained {sweep} of the {choice['steps']} steps"
+               if sweep != choice["steps"] else "each candidate trained the whole budget")
     return [f"O's learning rate: {choice['chosen']:g}, the lowest backbone depth error on "
-            f"validation seed {choice['validation']['seed']} ({cells}).", ""]
+            f"validation seed {choice['validation']['seed']} ({cells}; {trained}).", ""]
 
 
 def _ship_lines(ship) -> list[str]:
