@@ -487,7 +487,9 @@ def test_second_drjax_train_on_a_busy_workdir_is_refused_and_the_first_is_untouc
     start_up = time.monotonic() - start
     out, err = _communicate_or_dump_stacks(first, timeout=300)
     assert first.returncode == 0, err
-    assert second.returncode == 2 and took - start_up < 5, (took, start_up, second.stderr)
+    # Refused at once, not after waiting on the lock: no slower than twice a bare start-up
+    # (on a loaded machine both stretch together; 12.3 s against 7.1 s beside a training).
+    assert second.returncode == 2 and took < 2 * start_up + 5, (took, start_up, second.stderr)
     (line,) = second.stderr.splitlines()
     assert line.startswith(f"drjax train: error: {workdir}: in use by drjax train (pid "
                            f"{first.pid} on ")
