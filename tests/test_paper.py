@@ -83,6 +83,19 @@ def test_a_comparison_is_the_paired_difference_with_image_and_seed_noise():
     assert noisy["difference"] == 0.0 and noisy["verdict"] == "undecided at this budget"
 
 
+def test_a_comparison_pairs_seed_k_with_seed_k_when_the_arms_have_different_seeds():
+    # X has seeds 0, 1, 2; Y has 0 and 2 (its seed 1 not run): only seeds 0 and 2 pair, so the
+    # seeds' share comes from X0 - Y0 = -1.0 and X2 - Y2 = -0.8 (SE 0.1, one degree of freedom),
+    # never from X1 against Y2. The difference is over each arm's mean of all its seeds.
+    x = [rows([1.0] * 4), rows([5.0] * 4), rows([1.2] * 4)]
+    y = [rows([2.0] * 4), rows([2.0] * 4)]
+    result = paper_report.compare(x, y, x_seeds=[0, 1, 2], y_seeds=[0, 2])
+    assert result["difference"] == pytest.approx(7.2 / 3 - 2.0)
+    assert result["se"] == pytest.approx(0.1) and result["dof"] == pytest.approx(1.0)
+    by_position = paper_report.compare(x, y)  # seeds 0, 1 against 0, 1: X1 - Y1 = +3.0
+    assert by_position["se"] == pytest.approx(2.0)
+
+
 def test_the_surface_number_is_zero_on_a_true_plane_and_grows_with_texture():
     rows_, cols = np.mgrid[0:20, 0:30].astype(np.float64)
     plane = 1.0 / (0.05 + 0.001 * rows_ + 0.0005 * cols)  # a plane: 1/Z linear in the image
@@ -125,6 +138,8 @@ def test_the_naive_additive_residual_is_metres_not_rescaled_per_image():
     (["--arms", "M,B"], "--arms: no arm named 'B'; choose from M, A, A_s, O, O+M"),
     (["--quick", "--publish", "docs"], "smoke run of the pipeline, not results; it does not"),
     (["--training-seeds", "0"], "--training-seeds must be >= 1"),
+    (["--training-seeds", "2,B=3"], "--training-seeds: 'B=3' is not K or ARM=K"),
+    (["--training-seeds", "2,M=3", "--runs", "A:2"], "SEED from 0 to the arm's seeds - 1"),
     (["--runs", "M:2"], "--runs: 'M:2' is not ARM:SEED; choose ARM from M, A, A_s, O, O+M and "
      "SEED from 0 to 1"),
     (["--runs", "B:0,A:1"], "--runs: 'B:0' is not ARM:SEED"),
@@ -143,6 +158,28 @@ def test_parse_runs_keeps_the_grid_order():
     # O+M:1 trains on O:1's disparities: asking for it trains (and records) O:1 too.
     setup = paper.Paper(out="unused", runs=paper.parse_runs("O+M:1,A:0", 2))
     assert setup.selected() == {("A", 0), ("O+M", 1), ("O", 1)}
+
+
+def test_training_seeds_grow_per_arm_where_a_comparison_needs_them():
+    assert paper.parse_training_seeds("2") == dict.fromkeys(paper.ARMS, 2)
+    assert paper.parse_training_seeds(3) == dict.fromkeys(paper.ARMS, 3)
+    counts = paper.parse_training_seeds("2,M=3,A=3")
+    assert counts == {"M": 3, "A": 3, "A_s": 2, "O": 2, "O+M": 2}
+    assert paper.parse_training_seeds("M=3") == {**dict.fromkeys(paper.ARMS, 2), "M": 3}
+    assert paper.parse_training_seeds(counts) == counts
+    for bad, message in (("2,B=3", "'B=3' is not K or ARM=K"), ("M=3,2", "'2' is not K"),
+                         ("x", "ARM among M, A, A_s, O, O+M"), ("2,M=0", "must be >= 1"),
+                         ("O+M=3", "O+M:k trains on O:k's disparities")):
+        with pytest.raises(ConfigError) as caught:
+            paper.parse_training_seeds(bad)
+        assert message in str(caught.value), (bad, str(caught.value))
+    # The grid holds each arm's own seeds; --runs accepts seed 2 of M and A only.
+    setup = paper.Paper(out="unused", training_seeds="2,M=3,A=3")
+    assert ("M", 2) in setup.grid() and ("A", 2) in setup.grid()
+    assert ("A_s", 2) not in setup.grid() and len(setup.grid()) == 12
+    assert paper.parse_runs("A:2,M:2", "2,M=3,A=3") == (("M", 2), ("A", 2))
+    with pytest.raises(ConfigError, match="A_s 2"):
+        paper.parse_runs("A_s:2", "2,M=3,A=3")
 
 
 def test_records_name_no_machine_path_and_keep_the_rows():

@@ -104,8 +104,9 @@ def _paper_options(parser):
                         help=f"comma-separated arms among {','.join(ARMS)} (default: all)")
     parser.add_argument("--budget", metavar="N|auto", default="auto",
                         help="optimizer steps of every arm, or auto: from M's validation curve")
-    parser.add_argument("--training-seeds", type=int, default=2, metavar="K",
-                        help="training seeds per arm (default 2)")
+    parser.add_argument("--training-seeds", default="2", metavar="K[,ARM=N]",
+                        help="training seeds per arm (default 2); ARM=N gives the arms a "
+                        "comparison needs more seeds of their own count, e.g. 2,M=3,A=3")
     parser.add_argument("--runs", metavar="ARM:SEED,...", default=None,
                         help="train only these runs of the grid, e.g. M:0,A:1 (SEED: 0 to K-1; "
                         "'budget': only the auto budget's curve); recorded runs are skipped, "
@@ -134,11 +135,12 @@ def run_paper(args, overrides) -> int:
         records = str(pathlib.Path(args.publish) / paper.RECORDS_NAME)
     setup = paper.Paper(
         out=args.out, quick=args.quick, arms=paper.parse_arms(args.arms),
-        budget=paper.parse_budget(args.budget), training_seeds=args.training_seeds,
+        budget=paper.parse_budget(args.budget),
+        training_seeds=paper.parse_training_seeds(args.training_seeds),
         backbone_checkpoint=args.backbone_checkpoint, overrides=overrides, height=args.height,
         width=args.width, max_depth=args.max_depth,
         command="drjax " + results.shown_command(sys.argv[1:]),
-        runs=paper.parse_runs(args.runs, max(1, args.training_seeds)), records=records)
+        runs=paper.parse_runs(args.runs, args.training_seeds), records=records)
     paper.run_paper(setup, publish=args.publish)
     print(setup.out / "PAPER.md")
     if args.quick:

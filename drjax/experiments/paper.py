@@ -43,7 +43,7 @@ import hashlib
 import json
 import pathlib
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from drjax import evaluate
@@ -60,6 +60,7 @@ from drjax.experiments.paper_records import (
 from drjax.experiments.paper_report import SMOKE_LABEL
 
 ARMS = ("M", "A", "A_s", "O", "O+M")
+DEFAULT_TRAINING_SEEDS = 2  # per arm: the issue's least; parse_training_seeds adds where needed
 REFINER_MODES = {"M": "multiplicative", "A": "additive_naive", "A_s": "additive",
                  "O+M": "multiplicative"}
 REFINER_CONFIG = "synthetic_paper"
@@ -120,27 +121,72 @@ def parse_arms(text: str | None) -> tuple[str, ...]:
     return tuple(arm for arm in ARMS if arm in asked)
 
 
-def parse_runs(text: str | None, training_seeds: int) -> tuple[tuple[str, int], ...] | None:
+def parse_training_seeds(value: str | int | Mapping[str, int] | None) -> dict[str, int]:
+    """Training seeds per arm from `--training-seeds`: "K" (every arm K), "K,ARM=N,..." (those
+    arms N, the rest K) or "ARM=N,..." (the rest DEFAULT_TRAINING_SEEDS); an int or a mapping
+    the same way. The issue adds seeds where a comparison is not precise yet, so one arm may
+    have more than another. ConfigError listing the choices for anything else, or for O+M with
+    more seeds than O (O+M:k trains on O:k's disparities)."""
+    if value is None:
+        value = DEFAULT_TRAINING_SEEDS
+    if isinstance(value, int):
+        items = [str(value)]
+    elif isinstance(value, Mapping):
+        items = [f"{arm}={count}" for arm, count in value.items()]
+    else:
+        items = [item.strip() for item in str(value).split(",") if item.strip()]
+    default, counts, bad = DEFAULT_TRAINING_SEEDS, {}, []
+    for position, item in enumerate(items):
+        arm, sep, count = item.rpartition("=")
+        if not count.isdigit() or (sep and arm not in ARMS) or (not sep and position > 0):
+            bad.append(item)
+        elif int(count) < 1:
+            raise ConfigError(f"--training-seeds must be >= 1, got {item}")
+        elif sep:
+            counts[arm] = int(count)
+        else:
+            default = int(count)
+    if bad or not items:
+        raise ConfigError(
+            f"--training-seeds: {', '.join(map(repr, bad)) or repr(value)} is not K or ARM=K; "
+            f"give K (every arm), then ARM=K for the arms that need more, ARM among "
+            f"{', '.join(ARMS)}, e.g. --training-seeds 2,M=3,A=3")
+    counts = {arm: counts.get(arm, default) for arm in ARMS}
+    if counts["O+M"] > counts["O"]:
+        raise ConfigError(f"--training-seeds: O+M has {counts['O+M']} seeds and O "
+                          f"{counts['O']}; O+M:k trains on O:k's disparities, so give O at "
+                          "least as many")
+    return counts
+
+
+def parse_runs(text: str | None, training_seeds: int | str | Mapping[str, int]
+               ) -> tuple[tuple[str, int], ...] | None:
     """"M:0,A:1" as (arm, training seed index) pairs in grid order ("budget" alone: only the
-    budget curve); ConfigError listing the choices for anything else. None: not given."""
+    budget curve); ConfigError listing the choices for anything else. None: not given.
+    training_seeds: as parse_training_seeds takes it."""
     if text is None:
         return None
+    counts = parse_training_seeds(training_seeds)
     runs, bad = set(), []
     for item in (part.strip() for part in text.split(",")):
         if not item or item == "budget":
             continue
         arm, sep, index = item.rpartition(":")
         if not sep or arm not in ARMS or not index.isdigit() or \
-                not 0 <= int(index) < training_seeds:
+                not 0 <= int(index) < counts[arm]:
             bad.append(item)
         else:
             runs.add((arm, int(index)))
     if bad or (not runs and "budget" not in text):
+        if len(set(counts.values())) == 1:
+            ranges = f"0 to {counts['M'] - 1} (--training-seeds {counts['M']})"
+        else:
+            ranges = "0 to the arm's seeds - 1 (--training-seeds: " + ", ".join(
+                f"{arm} {counts[arm]}" for arm in ARMS) + ")"
         raise ConfigError(
             f"--runs: {', '.join(map(repr, bad)) or repr(text)} is not ARM:SEED; choose ARM from "
-            f"{', '.join(ARMS)} and SEED from 0 to {training_seeds - 1} (--training-seeds "
-            f"{training_seeds}), e.g. --runs M:0,A:1 (or budget)")
-    return tuple((arm, seed) for arm in ARMS for seed in range(training_seeds)
+            f"{', '.join(ARMS)} and SEED from {ranges}, e.g. --runs M:0,A:1 (or budget)")
+    return tuple((arm, seed) for arm in ARMS for seed in range(counts[arm])
                  if (arm, seed) in runs)
 
 
@@ -176,7 +222,7 @@ class Paper:
     quick: bool = False
     arms: Sequence[str] = ARMS
     budget: int | str = "auto"
-    training_seeds: int = 2
+    training_seeds: int | str | Mapping[str, int] = DEFAULT_TRAINING_SEEDS
     backbone_checkpoint: str | None = None
     overrides: Sequence[str] = ()
     height: int | None = None
@@ -190,8 +236,7 @@ class Paper:
     def __post_init__(self):
         self.out = pathlib.Path(self.out)
         self.records = None if self.records is None else pathlib.Path(self.records)
-        if self.training_seeds < 1:
-            raise ConfigError(f"--training-seeds must be >= 1, got {self.training_seeds}")
+        self.seed_counts = parse_training_seeds(self.training_seeds)
         base = QUICK if self.quick else FULL
         self.sizes = dataclasses.replace(base, height=int(self.height or base.height),
                                          width=int(self.width or base.width))
@@ -282,7 +327,7 @@ class Paper:
         return self.records / arm.replace("+", "_plus_") / f"seed{seed}"
 
     def grid(self) -> list[tuple[str, int]]:
-        return [(arm, seed) for arm in ARMS for seed in range(self.training_seeds)]
+        return [(arm, seed) for arm in ARMS for seed in range(self.seed_counts[arm])]
 
     def selected(self) -> set[tuple[str, int]]:
         """The runs this invocation trains when they are not recorded yet (O+M:k trains on O:k's
@@ -290,7 +335,7 @@ class Paper:
         if self.runs is not None:
             runs = set(self.runs)
         else:
-            runs = {(arm, seed) for arm in self.arms for seed in range(self.training_seeds)}
+            runs = {(arm, seed) for arm in self.arms for seed in range(self.seed_counts[arm])}
         return runs | {("O", seed) for arm, seed in runs if arm == "O+M"}
 
     def sealed_key(self) -> dict[str, Any]:
@@ -687,7 +732,7 @@ def ship_check(paper: Paper, steps: int, found: dict) -> dict[str, Any] | None:
         if read_record(folder, ship_recipe(paper, seed, steps)) is not None:
             return json.loads((folder / "decision.json").read_text())
     finished = ((seed, _finished_m(paper, seed, steps, found))
-                for seed in range(paper.training_seeds))
+                for seed in range(paper.seed_counts["M"]))
     seed, workdir = next(((s, w) for s, w in finished if w is not None), (None, None))
     if workdir is None:
         return None

@@ -115,19 +115,25 @@ def verdict(ci95: Sequence[float]) -> str:
     return VERDICTS[2]
 
 
-def compare(x_rows, y_rows, *, metric: str = "depth_error") -> dict[str, Any]:
+def compare(x_rows, y_rows, *, metric: str = "depth_error", x_seeds: Sequence[int] | None = None,
+            y_seeds: Sequence[int] | None = None) -> dict[str, Any]:
     """Arm X minus arm Y on the images both scored: per image, each arm's mean over its
     training seeds. The standard error adds the images' (paired differences) and the training
-    seeds' (the spread of the seed-by-seed differences, when both arms have >= 2 seeds); the
-    95 % interval is Student's t at their Welch-Satterthwaite degrees of freedom ("dof")."""
+    seeds' (the spread of the differences of seed k of X and seed k of Y over the seeds both
+    have, when there are >= 2); the 95 % interval is Student's t at their Welch-Satterthwaite
+    degrees of freedom ("dof"). x_seeds, y_seeds: the training seed of each list of rows
+    (default 0, 1, ...), so that arms with different seeds pair the same initialisations."""
     ids = _common_ids(x_rows, y_rows)
     if len(ids) < 2:
         raise ValueError(f"a comparison needs at least 2 common images, got {len(ids)}")
     x, y = _matrix(x_rows, ids, metric), _matrix(y_rows, ids, metric)
     per_image = x.mean(axis=0) - y.mean(axis=0)
     se_images = per_image.std(ddof=1) / math.sqrt(len(ids))
-    paired = min(len(x), len(y))
-    by_seed = (x[:paired] - y[:paired]).mean(axis=1)
+    x_seeds = list(range(len(x))) if x_seeds is None else [int(s) for s in x_seeds]
+    y_seeds = list(range(len(y))) if y_seeds is None else [int(s) for s in y_seeds]
+    common = [seed for seed in x_seeds if seed in y_seeds]
+    paired = len(common)
+    by_seed = np.array([(x[x_seeds.index(s)] - y[y_seeds.index(s)]).mean() for s in common])
     se_seeds = by_seed.std(ddof=1) / math.sqrt(paired) if paired >= 2 else 0.0
     difference, se = float(per_image.mean()), float(math.hypot(se_images, se_seeds))
     dof = degrees_of_freedom(se_images, len(ids) - 1, se_seeds, paired - 1)
@@ -192,7 +198,9 @@ def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[
                        "wall_seconds": float(arm["wall_seconds"]),
                        "metrics": arm_metrics(arm["rows"])} for name, arm in arms.items()}
     base = backbone_metrics(backbone_rows)
-    comparisons = {name: compare(arms[x]["rows"], arms[y]["rows"])
+    comparisons = {name: compare(arms[x]["rows"], arms[y]["rows"],
+                                 x_seeds=arms[x]["training_seeds"],
+                                 y_seeds=arms[y]["training_seeds"])
                    for name, x, y, _ in COMPARISONS if x in arms and y in arms}
     missing = {arm: [int(s) for s in seeds] for arm, seeds in (missing or {}).items() if seeds}
     for name, x, y, _ in COMPARISONS:
