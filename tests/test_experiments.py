@@ -155,6 +155,9 @@ def test_verdict_is_derived_from_the_numbers():
                       "and improved KITTI D1.")
     worse = results._verdict(summary([2.0, 1.0, 0.2, 0.1, 0.1], [2.2, 0.9, 0.2, 0.1, 0.1]))
     assert worse == "Refinement raised the depth error by 10.0 %; improved EPE (px)."
+    same = results._verdict(summary([2.0, 1.0, 0.2, 0.1, 0.1], [2.0004, 1.1, 0.2, 0.1, 0.1]))
+    assert same == ("Refinement left the depth error unchanged (within 0.05 %); it made "
+                    "EPE (px) worse.")
 
 
 # --- end to end: a tiny prepared data set, 2-step trainings, the real commands -----------------
