@@ -335,7 +335,8 @@ def published_section(text: str) -> str | None:
 def replace_section(text: str, section: str) -> str:
     """`text` with the block between SECTION_START and SECTION_END replaced by `section`
     (appended at the end when `text` has no such block)."""
-    block = f"{SECTION_START}\n{section.rstrip()}\n{SECTION_END}\n"
+    body = section.strip("\n")  # published_section's own newlines: none added per regeneration
+    block = f"{SECTION_START}\n{body}\n{SECTION_END}\n"
     start, end = text.find(SECTION_START), text.find(SECTION_END)
     if start >= 0 and end > start:
         return text[:start] + block + text[end + len(SECTION_END):].lstrip("\n")

@@ -83,6 +83,11 @@ def test_replace_section_appends_once_then_replaces():
     assert second.count(report.SECTION_START) == second.count(report.SECTION_END) == 1
     assert "table two" in second and "table one" not in second
     assert second.endswith(report.SECTION_END + "\ntail\n")
+    # Carried over from the page it replaces, again and again: the page stays the same.
+    carried = second
+    for _ in range(3):
+        carried = report.replace_section(carried, report.published_section(carried))
+    assert carried == second
 
 
 def test_regenerated_results_page_keeps_the_published_targets(tmp_path):
