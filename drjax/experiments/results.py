@@ -254,15 +254,15 @@ def _verdict(summary: Mapping[str, Any]) -> str:
     """One honest sentence on what refinement did to depth error and the disparity metrics."""
     change = {k: evaluate.relative_change(summary["backbone"][k], summary["refined"][k])
               for k in evaluate.METRIC_NAMES}
+    percent = abs(100 * change["depth_error"])
     depth = "lowered" if change["depth_error"] < 0 else "raised"
-    if round(abs(100 * change["depth_error"]), 1) == 0.0:
-        depth = "left"  # "raised by 0.0 %" reads as a loss where there is none
     worse = [evaluate.METRIC_TITLES[k] for k in ("epe", "d1_1px", "d1_3px", "kitti_d1")
              if change[k] > 0.005]
     better = [evaluate.METRIC_TITLES[k] for k in ("epe", "d1_1px", "d1_3px", "kitti_d1")
               if change[k] < -0.005]
-    text = (f"Refinement {depth} the depth error by {abs(100 * change['depth_error']):.1f} %"
-            if depth != "left" else "Refinement left the depth error unchanged (within 0.05 %)")
+    # "raised by 0.0 %" would read as a loss where there is none
+    text = (f"Refinement {depth} the depth error by {percent:.1f} %" if round(percent, 1) else
+            "Refinement left the depth error unchanged (within 0.05 %)")
     if worse:
         text += f"; it made {', '.join(worse)} worse"
     if better:
