@@ -573,3 +573,21 @@ def test_the_page_shows_the_whole_grid_command_without_runs():
                      "--budget auto")
     assert paper_report.whole_grid_command("drjax experiment paper --runs=M:0 --quick") == \
         "drjax experiment paper --quick"
+
+
+def test_the_precision_line_names_the_comparisons_not_run_yet():
+    from drjax import evaluate
+
+    one = {"mean": 2.0, "se": 0.05}
+    report = {"sealed": {"pairs": 4, "seeds": [1000]}, "arms": {},
+              "backbone": {"metrics": {name: one for name in evaluate.METRIC_NAMES}},
+              "comparisons": {"M vs A": {"difference": -0.02, "se": 0.005,
+                                         "ci95": [-0.03, -0.01], "verdict": "reproduces",
+                                         "ci95_half_width_fraction": 0.005, "precise": True}}}
+    details = {"quick": True, "command": "drjax experiment paper --quick", "machine": "m",
+               "seeds": {"training": 110, "validation": [100, 101]}, "backbone_weights": "x",
+               "budget": None, "learning_rate": None, "ship": None}
+    line = next(line for line in paper_report.markdown(report, details).splitlines()
+                if line.startswith("Precision target"))
+    assert line.endswith("Met by every comparison run so far; M vs A_s, M vs O, O+M vs O "
+                         "not run yet.")
