@@ -298,13 +298,15 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
                   "so with one seed in an arm the interval holds the images' noise only."]
     wide = [name for name, c in report["comparisons"].items() if c.get("precise") is False]
     unmeasured = [name for name, _, _, _ in COMPARISONS if name not in report["comparisons"]]
+    if wide:
+        met = f"**Not met** by {', '.join(wide)}: add training seeds or sealed pairs."
+    elif unmeasured:
+        met = f"Met by every comparison run so far; {', '.join(unmeasured)} {NOT_RUN}."
+    else:
+        met = "Met by every comparison above."
     if report["comparisons"]:
-        met = ("Met by every comparison above." if not unmeasured else
-               f"Met by every comparison run so far; {', '.join(unmeasured)} {NOT_RUN}.")
         lines += ["", f"Precision target: every 95 % interval within ±{100 * PRECISION:.0f} % of "
-                  "the backbone's depth error. " + (
-                      met if not wide else
-                      f"**Not met** by {', '.join(wide)}: add training seeds or sealed pairs.")]
+                  f"the backbone's depth error. {met}"]
     if "M" in report["arms"]:
         change = evaluate.relative_change(base["depth_error"]["mean"],
                                           report["arms"]["M"]["metrics"]["depth_error"]["mean"])
