@@ -4,7 +4,12 @@ import shutil
 import tempfile
 
 # Tests see four CPU devices, so the sharded paths run for real; set before jax is imported.
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
+# Most tests compile a tiny program and run it a few steps, so LLVM optimising the code is much
+# of the suite's time: optimisation level 0 cut the XLA compilation of the quick paper pipeline
+# from 87 s to 55 s (CONTRIBUTING.md, "Test"). Results agree to float32 rounding, not bit for
+# bit, with the default level; every comparison within the suite runs at one level.
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4 "
+                      "--xla_backend_optimization_level=0")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # Many tests compile the same small programs (a tiny network's train step, its inference) in
 # new jitted functions, and subprocess tests compile them again: an XLA compilation cache per
