@@ -13,7 +13,7 @@ from _tiny_backbone import write_tiny_weights
 
 from drjax import cli, evaluate
 from drjax.errors import ConfigError, InputError
-from drjax.experiments import _common, analysis, paper, paper_records, paper_report
+from drjax.experiments import _common, analysis, paper, paper_args, paper_records, paper_report
 from drjax.models import build_model
 
 
@@ -153,33 +153,33 @@ def test_bad_input_is_one_clear_error_listing_the_choices(tmp_path, capsys, argv
 
 
 def test_parse_runs_keeps_the_grid_order():
-    assert paper.parse_runs("O+M:1, M:0,A:1", 2) == (("M", 0), ("A", 1), ("O+M", 1))
-    assert paper.parse_runs("budget", 2) == () and paper.parse_runs(None, 2) is None
+    assert paper_args.parse_runs("O+M:1, M:0,A:1", 2) == (("M", 0), ("A", 1), ("O+M", 1))
+    assert paper_args.parse_runs("budget", 2) == () and paper_args.parse_runs(None, 2) is None
     # O+M:1 trains on O:1's disparities: asking for it trains (and records) O:1 too.
-    setup = paper.Paper(out="unused", runs=paper.parse_runs("O+M:1,A:0", 2))
+    setup = paper.Paper(out="unused", runs=paper_args.parse_runs("O+M:1,A:0", 2))
     assert setup.selected() == {("A", 0), ("O+M", 1), ("O", 1)}
 
 
 def test_training_seeds_grow_per_arm_where_a_comparison_needs_them():
-    assert paper.parse_training_seeds("2") == dict.fromkeys(paper.ARMS, 2)
-    assert paper.parse_training_seeds(3) == dict.fromkeys(paper.ARMS, 3)
-    counts = paper.parse_training_seeds("2,M=3,A=3")
+    assert paper_args.parse_training_seeds("2") == dict.fromkeys(paper.ARMS, 2)
+    assert paper_args.parse_training_seeds(3) == dict.fromkeys(paper.ARMS, 3)
+    counts = paper_args.parse_training_seeds("2,M=3,A=3")
     assert counts == {"M": 3, "A": 3, "A_s": 2, "O": 2, "O+M": 2}
-    assert paper.parse_training_seeds("M=3") == {**dict.fromkeys(paper.ARMS, 2), "M": 3}
-    assert paper.parse_training_seeds(counts) == counts
+    assert paper_args.parse_training_seeds("M=3") == {**dict.fromkeys(paper.ARMS, 2), "M": 3}
+    assert paper_args.parse_training_seeds(counts) == counts
     for bad, message in (("2,B=3", "'B=3' is not K or ARM=K"), ("M=3,2", "'2' is not K"),
                          ("x", "ARM among M, A, A_s, O, O+M"), ("2,M=0", "must be >= 1"),
                          ("O+M=3", "O+M:k trains on O:k's disparities")):
         with pytest.raises(ConfigError) as caught:
-            paper.parse_training_seeds(bad)
+            paper_args.parse_training_seeds(bad)
         assert message in str(caught.value), (bad, str(caught.value))
     # The grid holds each arm's own seeds; --runs accepts seed 2 of M and A only.
     setup = paper.Paper(out="unused", training_seeds="2,M=3,A=3")
     assert ("M", 2) in setup.grid() and ("A", 2) in setup.grid()
     assert ("A_s", 2) not in setup.grid() and len(setup.grid()) == 12
-    assert paper.parse_runs("A:2,M:2", "2,M=3,A=3") == (("M", 2), ("A", 2))
+    assert paper_args.parse_runs("A:2,M:2", "2,M=3,A=3") == (("M", 2), ("A", 2))
     with pytest.raises(ConfigError, match="A_s 2"):
-        paper.parse_runs("A_s:2", "2,M=3,A=3")
+        paper_args.parse_runs("A_s:2", "2,M=3,A=3")
 
 
 def test_records_name_no_machine_path_and_keep_the_rows():
@@ -192,10 +192,11 @@ def test_records_name_no_machine_path_and_keep_the_rows():
 
 
 def test_parse_arms_keeps_the_arm_order_and_the_budget_takes_auto():
-    assert paper.parse_arms("O+M, M") == ("M", "O+M") and paper.parse_arms(None) == paper.ARMS
-    assert paper.parse_budget("auto") == "auto" and paper.parse_budget("4000") == 4000
+    assert paper_args.parse_arms("O+M, M") == ("M", "O+M")
+    assert paper_args.parse_arms(None) == paper.ARMS
+    assert paper_args.parse_budget("auto") == "auto" and paper_args.parse_budget("4000") == 4000
     with pytest.raises(ConfigError):
-        paper.parse_budget("4000.5")
+        paper_args.parse_budget("4000.5")
 
 
 def test_a_run_folder_of_another_recipe_is_refused_naming_the_difference(tmp_path):

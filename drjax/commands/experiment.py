@@ -126,21 +126,21 @@ def run_paper(args, overrides) -> int:
     import sys
 
     from drjax.errors import ConfigError
-    from drjax.experiments import paper, results
+    from drjax.experiments import paper, paper_args, results
 
     if args.runs is not None and args.arms is not None:
         raise ConfigError("--runs and --arms both choose what trains; give one of them")
     records = args.records
     if records is None and args.publish and not args.quick:
         records = str(pathlib.Path(args.publish) / paper.RECORDS_NAME)
-    seed_counts = paper.parse_training_seeds(args.training_seeds)
+    seed_counts = paper_args.parse_training_seeds(args.training_seeds)
     setup = paper.Paper(
-        out=args.out, quick=args.quick, arms=paper.parse_arms(args.arms),
-        budget=paper.parse_budget(args.budget), training_seeds=seed_counts,
+        out=args.out, quick=args.quick, arms=paper_args.parse_arms(args.arms),
+        budget=paper_args.parse_budget(args.budget), training_seeds=seed_counts,
         backbone_checkpoint=args.backbone_checkpoint, overrides=overrides, height=args.height,
         width=args.width, max_depth=args.max_depth,
         command="drjax " + results.shown_command(sys.argv[1:]),
-        runs=paper.parse_runs(args.runs, seed_counts), records=records)
+        runs=paper_args.parse_runs(args.runs, seed_counts), records=records)
     paper.run_paper(setup, publish=args.publish)
     print(setup.out / "PAPER.md")
     if args.quick:

@@ -7,7 +7,8 @@
 - `embedded`: all of them on the embedded default (synthetic world + SGBM), from nothing
   (`default` is its old name, kept as an alias).
 - `paper`: the paper's comparisons on a sealed test set, five arms (`drjax experiment paper`);
-  `paper_records` its committed per-run records, `paper_report` its tables and verdicts.
+  `paper_args` its command-line values, `paper_records` its committed per-run records,
+  `paper_report` its tables and verdicts, `paper_arm_m` arm M's figures and shipping decision.
 - `seeds`: which synthetic scene seeds are for what (the sealed test set among them).
 - `results`: docs/RESULTS.md regenerated from one command.
 """

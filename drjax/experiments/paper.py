@@ -49,6 +49,8 @@ from typing import Any
 from drjax import evaluate
 from drjax.errors import ConfigError, InputError
 from drjax.experiments import _common, seeds
+from drjax.experiments.paper_args import ARMS, DEFAULT_TRAINING_SEEDS, parse_training_seeds
+from drjax.experiments.paper_arm_m import m_figures, recorded_figures, ship_check
 from drjax.experiments.paper_records import (
     plain,
     portable,
@@ -59,8 +61,6 @@ from drjax.experiments.paper_records import (
 )
 from drjax.experiments.paper_report import SMOKE_LABEL
 
-ARMS = ("M", "A", "A_s", "O", "O+M")
-DEFAULT_TRAINING_SEEDS = 2  # per arm: the issue's least; parse_training_seeds adds where needed
 REFINER_MODES = {"M": "multiplicative", "A": "additive_naive", "A_s": "additive",
                  "O+M": "multiplicative"}
 REFINER_CONFIG = "synthetic_paper"
@@ -75,7 +75,6 @@ ONE_STEP_LEARNING_RATES = (3e-5, 1e-4, 3e-4)
 # at full length one O candidate is 3.6 h on two CPU cores, the three together longer than the
 # whole rest of the grid. Decided 2026-12-23, before any O run (docs/PAPER_RUNS.md).
 SWEEP_FRACTION = 4
-OTHER_CAMERA = {"focal": 1000.0, "baseline": 0.25}
 RECORDS_NAME = "paper_runs"  # DOCS/paper_runs: the committed records (--publish's default)
 
 
@@ -107,101 +106,6 @@ QUICK = Sizes(64, 128, train_pairs=8, validation_pairs=3, sealed_pairs=4, crossc
                   "data.crop_size=(32, 64)", "model.features=(8, 16)", "train.batch_size=4",
                   "train.warmup_steps=2", "train.log_every=2"), learning_rates=(1e-4,),
               sweep_fraction=1)
-
-
-def parse_arms(text: str | None) -> tuple[str, ...]:
-    """"M,A,..." as arm names in ARMS order; ConfigError naming the choices for another name."""
-    if not text:
-        return ARMS
-    asked = [name.strip() for name in text.split(",") if name.strip()]
-    unknown = [name for name in asked if name not in ARMS]
-    if unknown or not asked:
-        raise ConfigError(f"--arms: no arm named {', '.join(map(repr, unknown)) or repr(text)}; "
-                          f"choose from {', '.join(ARMS)}")
-    return tuple(arm for arm in ARMS if arm in asked)
-
-
-def parse_training_seeds(value: str | int | Mapping[str, int] | None) -> dict[str, int]:
-    """Training seeds per arm from `--training-seeds`: "K" (every arm K), "K,ARM=N,..." (those
-    arms N, the rest K) or "ARM=N,..." (the rest DEFAULT_TRAINING_SEEDS); an int or a mapping
-    the same way. The issue adds seeds where a comparison is not precise yet, so one arm may
-    have more than another. ConfigError listing the choices for anything else, or for O+M with
-    more seeds than O (O+M:k trains on O:k's disparities)."""
-    if value is None:
-        value = DEFAULT_TRAINING_SEEDS
-    if isinstance(value, int):
-        items = [str(value)]
-    elif isinstance(value, Mapping):
-        items = [f"{arm}={count}" for arm, count in value.items()]
-    else:
-        items = [item.strip() for item in str(value).split(",") if item.strip()]
-    default, counts, bad = DEFAULT_TRAINING_SEEDS, {}, []
-    for position, item in enumerate(items):
-        arm, sep, count = item.rpartition("=")
-        if not count.isdigit() or (sep and arm not in ARMS) or (not sep and position > 0):
-            bad.append(item)
-        elif int(count) < 1:
-            raise ConfigError(f"--training-seeds must be >= 1, got {item}")
-        elif sep:
-            counts[arm] = int(count)
-        else:
-            default = int(count)
-    if bad or not items:
-        raise ConfigError(
-            f"--training-seeds: {', '.join(map(repr, bad)) or repr(value)} is not K or ARM=K; "
-            f"give K (every arm), then ARM=K for the arms that need more, ARM among "
-            f"{', '.join(ARMS)}, e.g. --training-seeds 2,M=3,A=3")
-    counts = {arm: counts.get(arm, default) for arm in ARMS}
-    if counts["O+M"] > counts["O"]:
-        raise ConfigError(f"--training-seeds: O+M has {counts['O+M']} seeds and O "
-                          f"{counts['O']}; O+M:k trains on O:k's disparities, so give O at "
-                          "least as many")
-    return counts
-
-
-def parse_runs(text: str | None, training_seeds: int | str | Mapping[str, int]
-               ) -> tuple[tuple[str, int], ...] | None:
-    """"M:0,A:1" as (arm, training seed index) pairs in grid order ("budget" alone: only the
-    budget curve); ConfigError listing the choices for anything else. None: not given.
-    training_seeds: as parse_training_seeds takes it."""
-    if text is None:
-        return None
-    counts = parse_training_seeds(training_seeds)
-    runs, bad = set(), []
-    for item in (part.strip() for part in text.split(",")):
-        if not item or item == "budget":
-            continue
-        arm, sep, index = item.rpartition(":")
-        if not sep or arm not in ARMS or not index.isdigit() or \
-                not 0 <= int(index) < counts[arm]:
-            bad.append(item)
-        else:
-            runs.add((arm, int(index)))
-    if bad or (not runs and "budget" not in text):
-        if len(set(counts.values())) == 1:
-            ranges = f"0 to {counts['M'] - 1} (--training-seeds {counts['M']})"
-        else:
-            ranges = "0 to the arm's seeds - 1 (--training-seeds: " + ", ".join(
-                f"{arm} {counts[arm]}" for arm in ARMS) + ")"
-        raise ConfigError(
-            f"--runs: {', '.join(map(repr, bad)) or repr(text)} is not ARM:SEED; choose ARM from "
-            f"{', '.join(ARMS)} and SEED from {ranges}, e.g. --runs M:0,A:1 (or budget)")
-    return tuple((arm, seed) for arm in ARMS for seed in range(counts[arm])
-                 if (arm, seed) in runs)
-
-
-def parse_budget(text: str | int | None) -> int | str:
-    """A positive step count or "auto"; ConfigError naming both choices otherwise."""
-    if text is None or text == "auto":
-        return "auto"
-    try:
-        value = int(text)
-    except (TypeError, ValueError):
-        value = 0
-    if value < 1 or str(text).strip() != str(value):
-        raise ConfigError(f"--budget: {text!r} is neither a positive step count nor 'auto'; "
-                          "choose N (optimizer steps, e.g. 4000) or auto")
-    return value
 
 
 def config_hash(config) -> str:
@@ -634,121 +538,6 @@ def run_arms(paper: Paper, steps: int) -> tuple[dict[str, Any], dict[str, Any] |
                                       for r in runs]}
     choice = paper.known_rate(steps) if "O" in arms else None
     return arms, choice, missing, found
-
-
-def m_figures(paper: Paper, workdir: pathlib.Path) -> dict[str, Any]:
-    """Figs 1 and 2 and the surface number from arm M's first seed on the sealed set
-    (OUT/paper/, reused while M's recipe is the same), and its cross-calibration."""
-    from drjax.experiments import analysis, crosscal
-
-    path = paper.out / "paper" / "figures.json"
-    key = json.loads((workdir.parent / "recipe.json").read_text())
-    if path.is_file() and json.loads(path.read_text())["key"] == key:
-        figures = json.loads(path.read_text())
-        if paper.records is not None:
-            evaluate.write_json(paper.records / "M" / "figures.json", portable(figures))
-        return figures
-    sealed = paper.sealed()
-    pool, rows, surface = analysis.PixelPool(), analysis.ShadingRows(3), analysis.SurfacePool()
-
-    def on_image(example, prediction, mask):
-        for hook in (pool, rows, surface):
-            hook(example, prediction, mask)
-
-    _common.evaluate_checkpoint(workdir, sealed, split="all", max_depth=paper.max_depth,
-                                on_image=on_image, progress=paper.progress)
-    pixels = pool.arrays()
-    quadratic = analysis.quadratic_analysis(pixels["gt"], pixels["backbone"], pixels["refined"],
-                                            max_depth=paper.max_depth,
-                                            min_count=20 if not paper.quick else 1)
-    analysis.write_quadratic(quadratic, paper.out / "paper", label="learned")
-    analysis.write_shading(rows, paper.out / "paper", label="learned")
-    trained = _common.dataset_camera(sealed, split="all")
-    trained.pop("num_test")
-    other = paper.data("crosscal", seed=seeds.CROSS_CALIBRATION_SEED,
-                       pairs=paper.sizes.crosscal_pairs, **OTHER_CAMERA)
-    cross = crosscal.run_cross_calibration(
-        workdir=workdir, out_dir=paper.out / "crosscal", max_depth=paper.max_depth,
-        progress=paper.progress, cameras={
-            "trained camera": {"data_dir": sealed, "split": "all", **trained},
-            "other camera": {"data_dir": other, "split": "all", **OTHER_CAMERA}})
-    figures = {"key": key, "quadratic": quadratic, "surface": surface.summary(),
-               "crosscal": cross}
-    evaluate.write_json(path, figures)
-    if paper.records is not None:
-        evaluate.write_json(paper.records / "M" / "figures.json", portable(figures))
-    return figures
-
-
-def recorded_figures(paper: Paper, steps: int) -> dict[str, Any]:
-    """M's figures from the records when M's first seed was trained in an earlier session
-    ({} when there are none of this recipe)."""
-    path = None if paper.records is None else paper.records / "M" / "figures.json"
-    if path is None or not path.is_file():
-        return {}
-    figures = json.loads(path.read_text())
-    return figures if figures["key"] == paper.arm_recipe("M", 0, steps) else {}
-
-
-def ship_recipe(paper: Paper, seed: int, steps: int) -> dict[str, Any]:
-    """What the shipping decision compares: arm M seed `seed`'s recipe, the shipped refiner's
-    weights hash and the validation scenes (the budget curve's)."""
-    from drjax import weights_folder
-    from drjax.models import pretrained
-
-    shipped = weights_folder.fingerprint(pretrained.load_for_inference(pretrained.WEIGHTS_DIR)[1])
-    return {"arm": "ship", "m": paper.arm_recipe("M", seed, steps), "shipped_refiner": shipped,
-            "validation": {"seed": seeds.BUDGET_VALIDATION_SEED,
-                           "pairs": paper.sizes.validation_pairs,
-                           "max_depth": float(paper.max_depth)}}
-
-
-def _finished_m(paper: Paper, seed: int, steps: int, found: dict) -> pathlib.Path | None:
-    """The workdir of M seed `seed` finished under OUT (trained now, or earlier in this OUT with
-    the same recipe), else None (a recorded run keeps no weights)."""
-    run = found.get(("M", seed))
-    if run is not None and run["workdir"] is not None:
-        return pathlib.Path(run["workdir"])
-    run_dir = paper.run_dir("M", seed)
-    recipe = run_dir / "recipe.json"
-    if recipe.is_file() and not recipe_difference(json.loads(recipe.read_text()),
-                                                  paper.arm_recipe("M", seed, steps)) \
-            and _common.finished(run_dir / "train", steps):
-        return run_dir / "train"
-    return None
-
-
-def ship_check(paper: Paper, steps: int, found: dict) -> dict[str, Any] | None:
-    """The issue's item 4: arm M against the shipped refiner on the budget's validation scenes
-    (paper_report.ship_decision), from its record (RECORDS/ship/) or scored now with the first
-    M seed whose finished weights are under OUT; None when there is neither (a record of
-    another recipe or shipped refiner is refused)."""
-    from drjax.experiments import paper_report
-    from drjax.models import pretrained
-
-    folder = None if paper.records is None else paper.records / "ship"
-    if folder is not None and (folder / "recipe.json").is_file():
-        seed = int(json.loads((folder / "recipe.json").read_text())["m"]["training_seed"])
-        if read_record(folder, ship_recipe(paper, seed, steps)) is not None:
-            return json.loads((folder / "decision.json").read_text())
-    finished = ((seed, _finished_m(paper, seed, steps, found))
-                for seed in range(paper.seed_counts["M"]))
-    seed, workdir = next(((s, w) for s, w in finished if w is not None), (None, None))
-    if workdir is None:
-        return None
-    data = paper.validation(seeds.BUDGET_VALIDATION_SEED)
-    rows = {name: _common.evaluate_checkpoint(source, data, split="all",
-                                              max_depth=paper.max_depth,
-                                              progress=paper.progress).rows
-            for name, source in (("M", workdir), ("shipped", pretrained.SHIPPED))}
-    recipe = ship_recipe(paper, seed, steps)
-    decision = {**paper_report.ship_decision(rows["M"], rows["shipped"]), "m_seed": seed,
-                "validation": recipe["validation"]}
-    evaluate.write_json(paper.out / "ship" / "decision.json", decision)
-    if folder is not None:
-        write_record(folder, recipe=recipe, run_dir=None, paper=paper,
-                     files={"decision.json": decision})
-    return decision
 
 
 def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:
