@@ -398,7 +398,8 @@ def test_busy_folder_is_refused_at_once_naming_the_holder_and_sigkill_frees_it(t
         with pytest.raises(FolderBusyError) as busy:
             with folder_lock.hold(tmp_path, "drjax train"):
                 pass
-        assert time.monotonic() - start < 5
+        # the holder sleeps 120 s: a hold() that waited for it would take about that long
+        assert time.monotonic() - start < 60
         message = str(busy.value)
         assert message.startswith(f"{tmp_path}: in use by drjax test-holder (pid {holder.pid} "
                                   f"on {socket.gethostname()}, started 20")
@@ -479,17 +480,19 @@ def test_second_drjax_train_on_a_busy_workdir_is_refused_and_the_first_is_untouc
     while not (lock.is_file() and lock.read_text()) and first.poll() is None:
         assert time.monotonic() < deadline, "the first run never took its lock"
         time.sleep(0.01)
-    start = time.monotonic()
-    second = subprocess.run(command, capture_output=True, text=True, timeout=120)
-    took = time.monotonic() - start
-    start = time.monotonic()  # the start-up no refusal can beat: Python and JAX imports
-    subprocess.run([sys.executable, "-c", "import drjax.cli"], check=True, timeout=120)
-    start_up = time.monotonic() - start
+    # The first run is stopped while the second starts, so it holds the lock for the whole of
+    # the second's life however loaded the machine is: a second run that waited on the lock
+    # would hang here until the timeout, one that raced past it would train (exit 0).
+    os.kill(first.pid, signal.SIGSTOP)
+    try:
+        second = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the second drjax train waited on the busy workdir instead of refusing")
+    finally:
+        os.kill(first.pid, signal.SIGCONT)
     out, err = _communicate_or_dump_stacks(first, timeout=300)
     assert first.returncode == 0, err
-    # Refused at once, not after waiting on the lock: no slower than twice a bare start-up
-    # (on a loaded machine both stretch together; 12.3 s against 7.1 s beside a training).
-    assert second.returncode == 2 and took < 2 * start_up + 5, (took, start_up, second.stderr)
+    assert second.returncode == 2, second.stderr
     (line,) = second.stderr.splitlines()
     assert line.startswith(f"drjax train: error: {workdir}: in use by drjax train (pid "
                            f"{first.pid} on ")
