@@ -224,6 +224,27 @@ def test_eval_command_matches_the_experiment(tiny, capsys):
     assert code == 2 and "drjax eval: error:" in capsys.readouterr().err
 
 
+def test_ripple_command_scores_backbone_dr_and_the_oracle(tiny, capsys):
+    from drjax import cli
+
+    out = tiny["root"] / "ripple"
+    code = cli.main(["experiment", "ripple", "--checkpoint",
+                     str(tiny["out"] / "runs" / "multiplicative"), "--data-dir", tiny["data"],
+                     "--split", "all", "--images", "4", "--out", str(out)])
+    assert code == 0
+    report = read_json(out / "ripple" / "ripple.json")
+    assert report["images"] + report["skipped_images"] == 4 and report["split"] == "all"
+    assert report["images"] >= 1 and report["planar_pixels"] > 0
+    for name in ("DR", "backbone, ripple filtered (oracle)"):
+        assert np.isfinite(report["against backbone"][f"{name} surface"]["difference"])
+    printed = capsys.readouterr().out
+    assert printed == (out / "ripple" / "ripple.md").read_text() and "| DR |" in printed
+    code = cli.main(["experiment", "ripple", "--checkpoint",
+                     str(tiny["out"] / "runs" / "multiplicative"), "--data-dir", tiny["data"],
+                     "--images", "0", "--out", str(out / "zero")])
+    assert code == 2 and "--images must be >= 1" in capsys.readouterr().err
+
+
 def test_kfold_command_fine_tunes_every_fold(tiny):
     from drjax import checkpoints, cli
 

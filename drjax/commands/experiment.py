@@ -1,5 +1,5 @@
-"""`drjax experiment {ablation,quadratic,shading,cross-calibration,one-step,results,paper}
---out DIR`.
+"""`drjax experiment {ablation,quadratic,shading,ripple,cross-calibration,one-step,results,
+paper} --out DIR`.
 
 Each runs from nothing on the embedded default (synthetic world + SGBM): it prepares the data set
 and trains the model unless --data-dir / --checkpoint are given, and reuses what an earlier run
@@ -12,6 +12,8 @@ EXPERIMENTS = {
     "ablation": "multiplicative vs additive residual under the same budget (Table 4)",
     "quadratic": "median depth error per 1 m bin and fitted quadratics (Fig. 2)",
     "shading": "shading images (|grad Z| + eps)^-1 beside the left image (Fig. 1)",
+    "ripple": "how much of the depth error and of Fig. 1's surface number is a period-4/2 px "
+              "ripple locked to the pixel grid, and whether DR removes it (validation scenes)",
     "cross-calibration": "a model trained on one camera, evaluated on another f*b",
     "one-step": "learned backbone + DR vs the backbone fine-tuned on depth, same compute "
                 "(Table 3; the refiner's --config defaults to synthetic_paper)",
@@ -55,6 +57,10 @@ def configure(parser):
         if name not in ("ablation", "results", "one-step"):
             child.add_argument("--checkpoint", metavar="WORKDIR",
                                help="a trained workdir instead of training one")
+        if name == "ripple":
+            child.add_argument("--images", type=int, default=60, help="images to score")
+            child.add_argument("--split", choices=("test", "train", "all"), default="test",
+                               help="split of the data set (a validation set: all)")
         if name == "shading":
             child.add_argument("--count", type=int, default=3, help="images to draw")
             child.add_argument("--epsilon", type=float, default=0.05,
@@ -187,6 +193,8 @@ def _run(args) -> int:
         print({k: report["coefficients"][k] for k in ("backbone", "refined")})
     elif args.experiment == "shading":
         print(default.run_shading(setup, count=args.count, epsilon=args.epsilon))
+    elif args.experiment == "ripple":
+        print(default.run_ripple(setup, images=args.images, split=args.split), end="")
     elif args.experiment == "cross-calibration":
         default.run_cross_calibration(setup, focal=args.other_focal,
                                       baseline=args.other_baseline)

@@ -236,6 +236,21 @@ def run_shading(setup: Setup, *, count: int = 3, epsilon: float = 0.05) -> pathl
                                       label=_common.backbone_label(data_dir))
 
 
+def run_ripple(setup: Setup, *, images: int = 60, split: str = "test") -> str:
+    """OUT/ripple/{ripple.json, ripple.md}: the grid ripple's share of the depth error and of
+    the surface number (drjax.experiments.ripple); returns the markdown."""
+    from drjax.experiments import ripple
+
+    workdir, data_dir = setup.model(), setup.data()
+    with setup.timer.stage("ripple"):
+        report = ripple.run(workdir, data_dir, images=images, split=split,
+                            max_depth=setup.max_depth)
+    text = ripple.markdown(report)
+    evaluate.write_json(setup.out / "ripple" / "ripple.json", report)
+    evaluate.write_text_atomic(setup.out / "ripple" / "ripple.md", text)
+    return text
+
+
 def run_ablation(setup: Setup) -> dict[str, Any]:
     """Table 4: OUT/ablation/{ablation.json, ablation.md, ablation.png}."""
     from drjax.experiments.ablation import MODES
