@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 import pathlib
 
+from drjax.commands._packaging import machine, run_record
+
 
 def configure(parser):
     sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
@@ -91,20 +93,6 @@ def add_package_arguments(package, example_config: str) -> None:
                          "instead of the latest")
 
 
-def _machine() -> str:
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                import os
-
-                return f"{line.split(':', 1)[1].strip()}, {os.cpu_count()} cores"
-    except OSError:
-        pass
-    import platform
-
-    return platform.processor() or platform.machine()
-
-
 REGION_FIGURE_ROWS = 4  # held-out pairs drawn in backbone_regions.png
 
 
@@ -171,7 +159,7 @@ def run_evaluate(args) -> dict:
                      f"{100 * row['learned']['d1_3px']:.1f} % | "
                      f"{100 * row['sgbm']['d1_3px']:.1f} % |\n")
     results["weights"] = args.backbone_checkpoint or "shipped"
-    results["machine"] = _machine()
+    results["machine"] = machine()
     write_json(out / "backbone_eval.json", results)
     write_text_atomic(out / "backbone_eval.md", text)
     if args.publish:
@@ -209,24 +197,12 @@ def run_package(args) -> pathlib.Path:
     from drjax.backbones.learned import package_weights
 
     config = checkpoints.read_config(args.workdir)
-    step = getattr(args, "step", None)
-    if step is not None:
-        step = checkpoints.chosen_step(args.workdir, step)  # InputError naming the kept steps
-    final = pathlib.Path(args.workdir) / "final_metrics.json"
-    extra = {
-        **({"stage": str(args.stage)} if getattr(args, "stage", None) else {}),
-        **({"stage_config": args.stage_config} if getattr(args, "stage_config", None) else {}),
-        "made_by": args.made_by or f"drjax train --config configs/backbone_synthetic.py "
-                                   f"--workdir {args.workdir}",
+    step, extra = run_record(args, "configs/backbone_synthetic.py")
+    extra.update({
         "steps": int(config.train.steps) if step is None else step,
         "data_seed": data_seed(config),
         "data": config.data.auto_prepare.to_dict() if not config.data.dir else config.data.dir,
-        "machine": _machine(),
-        "train_wall_seconds": args.wall_seconds,
-        # With --step, the final metrics are of a later step than the weights.
-        "train_final_metrics": (json.loads(final.read_text())
-                                if final.is_file() and step is None else None),
-    }
+    })
     previous = _previous_stage(config.train.init_from, args.workdir)
     if previous:
         extra["total_steps"] = extra["steps"] + int(previous.get("total_steps") or 0)
@@ -359,7 +335,7 @@ def run_compare(args) -> dict:
         except ValueError as error:  # e.g. too few pairs with scored pixels
             raise InputError(f"{where}: {error}") from None
 
-    result = {"weights": weights, "warnings": warnings, "machine": _machine(),
+    result = {"weights": weights, "warnings": warnings, "machine": machine(),
               "protocol": {"max_depth": args.max_depth, "size": [args.height, args.width],
                            "world": getattr(args, "world", "classic"),
                            "num_examples_per_seed": args.num_examples, "per_image_means": True},

@@ -20,33 +20,21 @@ def configure(parser):
 
 def run_package(args) -> pathlib.Path:
     from drjax import checkpoints, lineage
-    from drjax.commands.backbone import _machine
+    from drjax.commands._packaging import run_record
     from drjax.data import pipeline
     from drjax.models import pretrained
 
     config = checkpoints.read_config(args.workdir)
-    step = getattr(args, "step", None)
-    if step is not None:
-        step = checkpoints.chosen_step(args.workdir, step)  # InputError naming the kept steps
-    final = pathlib.Path(args.workdir) / "final_metrics.json"
+    step, extra = run_record(args, "configs/synthetic_paper.py")
     data_dir = config.data.dir or None
     info = pipeline.dataset_info(str(data_dir)) if data_dir else {}
-    extra = {
-        **({"stage": str(args.stage)} if getattr(args, "stage", None) else {}),
-        **({"stage_config": args.stage_config} if getattr(args, "stage_config", None) else {}),
-        "made_by": args.made_by or f"drjax train --config configs/synthetic_paper.py "
-                                   f"--workdir {args.workdir}",
+    extra.update({
         "data": {key: info.get(key) for key in ("source", "num_examples", "seed", "image_shape",
                                                "backbone", "backbone_checkpoint")
                  if key in info} or config.data.auto_prepare.to_dict(),
         # The scenes' seed, as `drjax backbone package` records it: comparisons refuse it.
         "data_seed": info.get("seed") if info.get("seed") is not None else config.seed,
-        "machine": _machine(),
-        "train_wall_seconds": args.wall_seconds,
-        # With --step, the final metrics are of a later step than the weights.
-        "train_final_metrics": (json.loads(final.read_text())
-                                if final.is_file() and step is None else None),
-    }
+    })
     if config.train.get("init_from"):
         # A flat list, stage 1 first, as the shipped manifest holds it.
         extra["init_from"] = lineage.flatten(
