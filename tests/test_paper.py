@@ -592,3 +592,46 @@ def test_the_precision_line_names_the_comparisons_not_run_yet():
                 if line.startswith("Precision target"))
     assert line.endswith("Met by every comparison run so far; M vs A_s, M vs O, O+M vs O "
                          "not run yet.")
+
+
+def test_a_killed_session_counts_up_to_the_last_write_in_its_workdir(tmp_path):
+    import os
+    import time
+
+    workdir = tmp_path / "train"
+    (workdir / "checkpoints").mkdir(parents=True)
+    started = time.time() - 1000.0
+    last = workdir / "checkpoints" / "step_250"
+    last.write_text("x")
+    os.utime(last, (started + 600.0, started + 600.0))
+    record = {"wall_seconds": 50.0, "sessions": [
+        {"seconds": 50.0, "finished": False},                        # closed by its own finally
+        {"started": started, "seconds": None, "finished": False}]}   # killed (SIGKILL)
+    assert paper.close_killed_sessions(record, workdir)
+    assert record["sessions"][1]["seconds"] == pytest.approx(600.0, abs=1.0)
+    assert record["sessions"][1]["killed"] and record["sessions"][0]["seconds"] == 50.0
+    assert record["wall_seconds"] == pytest.approx(650.0, abs=1.0)
+    assert not paper.close_killed_sessions(record, workdir)  # nothing open any more
+    # a session killed before it wrote anything adds nothing
+    fresh = {"wall_seconds": 0.0, "sessions": [{"started": time.time(), "seconds": None}]}
+    assert paper.close_killed_sessions(fresh, workdir) and fresh["wall_seconds"] == 0.0
+
+
+def test_a_session_is_on_record_before_it_trains_so_a_kill_leaves_it_open(tmp_path, monkeypatch):
+    import types
+
+    seen = {}
+
+    def train(config, workdir):  # what a SIGKILL during training would leave on disk
+        seen["record"] = json.loads((tmp_path / "run" / "run.json").read_text())
+
+    monkeypatch.setattr(_common, "train", train)
+    monkeypatch.setattr(_common, "finished", lambda workdir, steps: None)
+    setup = paper.Paper(out=tmp_path, command="drjax experiment paper --runs M:0")
+    config = types.SimpleNamespace(train=types.SimpleNamespace(steps=5))
+    setup.train(tmp_path / "run", config, {"arm": "M", "steps": 5})
+    (open_session,) = seen["record"]["sessions"]
+    assert open_session["seconds"] is None and open_session["started"] > 0
+    done = json.loads((tmp_path / "run" / "run.json").read_text())
+    (session,) = done["sessions"]
+    assert session["finished"] and session["seconds"] >= 0 and done["steps"] == 5

@@ -200,15 +200,25 @@ class Paper:
 
     def train(self, run_dir: pathlib.Path, config, recipe: dict[str, Any]) -> pathlib.Path:
         """Trains `config` in run_dir/train unless done (an interrupted run resumes from its
-        checkpoint); run_dir/run.json keeps the command, steps, wall time and machine."""
+        checkpoint); run_dir/run.json keeps the command, steps, wall time and machine of every
+        session, a killed one's too (close_killed_sessions)."""
         require_recipe(run_dir, recipe)
         workdir = run_dir / "train"
         record_path = run_dir / "run.json"
         record = json.loads(record_path.read_text()) if record_path.is_file() else {
             "wall_seconds": 0.0, "sessions": []}
+        if close_killed_sessions(record, workdir):
+            evaluate.write_json(record_path, record)
         if _common.finished(workdir, config.train.steps) is None:
             from drjax.experiments.results import hardware
 
+            # Written before training starts, so that a session killed without a chance to
+            # write (SIGKILL, the machine's end) is still on record for the next one to close.
+            session = {"command": self.command, "machine": hardware(),
+                       "started": round(time.time(), 1), "seconds": None, "finished": False}
+            record["sessions"].append(session)
+            record.update(steps=int(config.train.steps), command=self.command)
+            evaluate.write_json(record_path, record)
             start, finished = time.perf_counter(), False
             try:
                 _common.train(config, workdir)
@@ -216,9 +226,7 @@ class Paper:
             finally:  # an interrupted session's time counts too: the rerun resumes its steps
                 seconds = time.perf_counter() - start
                 record["wall_seconds"] = round(float(record["wall_seconds"]) + seconds, 1)
-                record["sessions"].append({"command": self.command, "machine": hardware(),
-                                           "seconds": round(seconds, 1), "finished": finished})
-                record.update(steps=int(config.train.steps), command=self.command)
+                session.update(seconds=round(seconds, 1), finished=finished)
                 evaluate.write_json(record_path, record)
         return workdir
 
@@ -438,6 +446,32 @@ class Paper:
         train the whole budget, sweep_fraction 1)."""
         rate, _ = self.learning_rate(steps)
         return self.one_step_run(seed, steps, rate, f"O_lr{rate:g}")
+
+
+def close_killed_sessions(record: dict[str, Any], workdir: pathlib.Path) -> bool:
+    """Gives each session of `record` (a run.json) that never wrote its end, because it was
+    killed, the seconds from its start to the last write of anything under `workdir` (its
+    last log line or checkpoint; the steps after that are trained again by the next session,
+    whose time counts them), adds them to "wall_seconds" and marks the session "killed".
+    Returns whether it changed anything."""
+    sessions = record.get("sessions", [])
+    open_sessions = [i for i, s in enumerate(sessions)
+                     if s.get("seconds") is None and "started" in s]
+    if not open_sessions:
+        return False
+    workdir = pathlib.Path(workdir)
+    writes = [path.stat().st_mtime for path in workdir.rglob("*") if path.is_file()] \
+        if workdir.is_dir() else []
+    last = max(writes, default=None)
+    for i in open_sessions:
+        session, later = sessions[i], sessions[i + 1:]
+        end = last if not later or "started" not in later[0] else \
+            min(last or 0.0, float(later[0]["started"]))
+        seconds = 0.0 if end is None else max(0.0, end - float(session["started"]))
+        session.update(seconds=round(seconds, 1), finished=False,
+                       killed="its time runs to the last write in the workdir")
+        record["wall_seconds"] = round(float(record.get("wall_seconds", 0.0)) + seconds, 1)
+    return True
 
 
 def backbone_scores(data_dir, max_depth: float, progress: bool = True, on_image=None):
