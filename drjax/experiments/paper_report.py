@@ -378,7 +378,9 @@ def _figure_lines(details) -> list[str]:
                   f"{surface['planar_pixels']} evaluated pixels whose truth is planar: "
                   f"{surface['backbone']:.4f} before DR, {surface['refined']:.4f} after "
                   f"({100 * evaluate.relative_change(surface['backbone'], surface['refined']):+.1f}"
-                  " %).", "", "![shading](paper/shading.png)", ""]
+                  " %). How much of it is the backbone's grid ripple, and which refiner removes "
+                  "what: `drjax experiment ripple` on validation scenes (docs/PAPER_RUNS.md, "
+                  "\"Fig. 1's grid\").", "", "![shading](paper/shading.png)", ""]
     cross = details.get("crosscal")
     if cross is not None:
         from drjax.experiments.crosscal import crosscal_markdown
