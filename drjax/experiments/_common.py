@@ -145,13 +145,19 @@ def train(config, workdir: os.PathLike | str) -> dict[str, Any]:
 
 def evaluate_checkpoint(workdir, data_dir, *, split: str = "test", folds=None,
                         max_depth: float = 100.0, max_disparity: float | None = None,
-                        on_image=None, progress: bool = True):
-    """drjax.evaluate.evaluate of the latest checkpoint in `workdir` on a prepared data set."""
+                        on_image=None, progress: bool = True,
+                        max_examples: int | None = None):
+    """drjax.evaluate.evaluate of the latest checkpoint in `workdir` on a prepared data set
+    (its first `max_examples` examples of `split` when given)."""
+    import itertools
+
     from drjax import evaluate, loading
     from drjax.data import pipeline
 
     model, params, _ = loading.load_for_inference(workdir)
     examples = pipeline.iterate_examples(str(data_dir), split=split, folds=folds)
+    if max_examples is not None:
+        examples = itertools.islice(examples, max_examples)
     return evaluate.evaluate(model, params, examples, max_depth=max_depth,
                              max_disparity=max_disparity, on_image=on_image, progress=progress)
 

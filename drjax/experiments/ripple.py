@@ -86,23 +86,23 @@ class RippleHook:
         if not planar.any():
             self.skipped += 1
             return
-        disparity_gt = np.where(gt > 0, scale / np.where(gt > 0, gt, 1.0), 0.0)
+        disparity_gt = _reciprocal(gt, scale)
         depths = {"backbone": np.asarray(prediction["depth_backbone"], np.float64),
                   "DR": np.asarray(prediction["depth"], np.float64)}
-        disparity = _disparity(depths["backbone"], scale)
+        disparity = _reciprocal(depths["backbone"], scale)
         # only where the filter's whole 5x5 footprint is planar: an edge is no ripple
         from scipy import ndimage
 
         inside = ndimage.minimum_filter(planar, size=len(RIPPLE_TAPS), mode="constant")
         depths["backbone, ripple filtered (oracle)"] = np.where(
-            inside, _depth(ripple_free(disparity), scale), depths["backbone"])
+            inside, _reciprocal(ripple_free(disparity), scale), depths["backbone"])
         row = {"planar_pixels": float(planar.sum())}
         for name, depth in depths.items():
             row[f"{name} depth_error"] = float(np.abs(depth - gt)[planar].mean())
             total, count = surface_error(depth, gt, planar)
             row[f"{name} surface"] = total / count
         for name in ("backbone", "DR"):
-            error = _disparity(depths[name], scale) - disparity_gt
+            error = _reciprocal(depths[name], scale) - disparity_gt
             for key, value in grid_power(error, planar).items():
                 row[f"{name} grid {key}"] = value
         self.rows.append(row)
@@ -130,16 +130,9 @@ def summary(rows: list[dict[str, float]]) -> dict[str, Any]:
     return out
 
 
-def _disparity(depth: np.ndarray, scale: float) -> np.ndarray:
-    return np.where(depth > 0, scale / np.where(depth > 0, depth, 1.0), 0.0)
-
-
-def _depth(disparity: np.ndarray, scale: float) -> np.ndarray:
-    return np.where(disparity > 0, scale / np.where(disparity > 0, disparity, 1.0), 0.0)
-
-
-class _Enough(Exception):
-    pass
+def _reciprocal(values: np.ndarray, scale: float) -> np.ndarray:
+    """scale / values where values > 0, else 0: depth from disparity and back (scale = f·b)."""
+    return np.where(values > 0, scale / np.where(values > 0, values, 1.0), 0.0)
 
 
 def run(workdir: str, data_dir: str, *, images: int, split: str = "test",
@@ -152,17 +145,8 @@ def run(workdir: str, data_dir: str, *, images: int, split: str = "test",
     if images < 1:
         raise ValueError(f"--images must be >= 1, got {images}")
     hook = RippleHook()
-
-    def on_image(example, prediction, mask):
-        hook(example, prediction, mask)
-        if len(hook.rows) >= images:
-            raise _Enough
-
-    try:
-        _common.evaluate_checkpoint(workdir, data_dir, split=split, max_depth=max_depth,
-                                    on_image=on_image, progress=False)
-    except _Enough:
-        pass
+    _common.evaluate_checkpoint(workdir, data_dir, split=split, max_depth=max_depth,
+                                on_image=hook, progress=False, max_examples=images)
     if not hook.rows:
         raise InputError(f"has no image with planar ground truth in its {split!r} split",
                          data_dir)
