@@ -481,6 +481,35 @@ def test_an_unfinished_grid_says_not_run_yet(quick, recorded, tmp_path, monkeypa
     assert "**The grid is not finished**" in text
 
 
+@pytest.mark.slow
+def test_status_reads_where_the_grid_stands_without_training_or_writing(
+        quick, recorded, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    records = tmp_path / "records"
+    shutil.copytree(recorded["records"], records)
+    shutil.rmtree(records / "A" / "seed1")
+    shutil.rmtree(records / "O_plus_M")
+    no_training(monkeypatch)
+    steps = recorded["report"]["arms"]["M"]["steps"]
+    elsewhere = tmp_path / "elsewhere"  # a session's --out with A:1 half trained
+    checkpoints = elsewhere / "runs" / "A" / "seed1" / "train" / "checkpoints"
+    (checkpoints / "1").mkdir(parents=True)
+    (checkpoints / "2.orbax-checkpoint-tmp-1").mkdir()  # a save in progress is not a step
+    capsys.readouterr()
+    assert cli.main(fresh(quick, records, elsewhere, "--status")) == 0
+    text = capsys.readouterr().out
+    table = json.loads((records / "M" / "seed0" / "sealed.json").read_text())["table"]
+    m0 = sum(table["columns"]["refined_depth_error"]) / len(table["ids"])
+    assert f"| M:0 | recorded: {m0:.3f} m, " in text
+    assert steps > 2 and f"| A:1 | training: checkpoint 1 of {steps} steps |" in text
+    assert "| O+M:0 | not started |" in text and "| O+M:1 | not started |" in text
+    assert text.startswith(f"budget: {steps} steps (recorded)\nO's learning rate: ")
+    # It wrote nothing, not even the folder lock a training takes.
+    assert sorted(p.name for p in elsewhere.rglob("*")) == sorted(
+        ["runs", "A", "seed1", "train", "checkpoints", "1", "2.orbax-checkpoint-tmp-1"])
+
+
 def test_regenerated_results_pages_keep_the_paper_section_and_the_seeds(tmp_path):
     from drjax.experiments import results
 

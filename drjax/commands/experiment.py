@@ -117,6 +117,10 @@ def _paper_options(parser):
                         help="train only these runs of the grid, e.g. M:0,A:1 (SEED: 0 to K-1; "
                         "'budget': only the auto budget's curve); recorded runs are skipped, "
                         "the tables still cover the whole grid (not --arms)")
+    parser.add_argument("--status", action="store_true",
+                        help="print where the grid stands (recorded, finished, training at "
+                        "checkpoint N, not started) and exit: trains nothing, takes no lock, "
+                        "so it runs beside a training")
     parser.add_argument("--records", metavar="DIR", default=None,
                         help="the committed records of finished runs (default with --publish: "
                         "DOCS_DIR/paper_runs): runs recorded there are reused, not retrained")
@@ -147,6 +151,11 @@ def run_paper(args, overrides) -> int:
         width=args.width, max_depth=args.max_depth,
         command="drjax " + results.shown_command(sys.argv[1:]),
         runs=paper_args.parse_runs(args.runs, seed_counts), records=records)
+    if args.status:
+        from drjax.experiments import paper_status
+
+        print(paper_status.markdown(paper_status.grid_status(setup)), end="")
+        return 0
     paper.run_paper(setup, publish=args.publish)
     print(setup.out / "PAPER.md")
     if args.quick:
@@ -157,6 +166,8 @@ def run_paper(args, overrides) -> int:
 def run(args) -> int:
     from drjax import folder_lock
 
+    if getattr(args, "status", False):  # reads only: it must run beside the grid's training
+        return _run(args)
     # One writer per results folder: a second experiment on it is refused at once (the
     # trainings inside lock their own workdirs; the lock is re-entrant within a process).
     with folder_lock.hold(args.out, f"drjax experiment {args.experiment}"):

@@ -33,7 +33,8 @@ sessions), O/learning_rate.json, M/figures.json, ship/ (arm M against the shippe
 validation scenes: decision.json).
 A run whose record exists is skipped (a record of another recipe or backbone is refused, naming
 the difference); `--runs M:0,A:1` trains only those runs; the tables cover the whole grid, a
-missing (arm, seed) stated as "not run yet".
+missing (arm, seed) stated as "not run yet". `--status` says where the grid stands without
+training (drjax.experiments.paper_status).
 """
 
 from __future__ import annotations
@@ -299,13 +300,8 @@ class Paper:
                                      "or delete this record", path)
         return None
 
-    def budget_steps(self) -> tuple[int, dict[str, Any] | None]:
-        """(the step budget, the validation curve it came from or None for a given budget)."""
-        if self.budget != "auto":
-            return int(self.budget), None
-        from drjax.experiments import paper_report
-
-        path = self.out / "budget" / "curve.json"
+    def _budget_run(self) -> tuple[list[str], dict[str, Any]]:
+        """(the config overrides, the recipe) of the auto budget's curve: M to max_budget."""
         longest, points = self.sizes.max_budget, self.sizes.curve_points
         every = max(1, longest // points)
         extra = [f"train.checkpoint_every={every}",
@@ -314,6 +310,34 @@ class Paper:
             self.refiner_config(REFINER_MODES["M"], seed=0, steps=longest, data_dir="",
                                 extra=extra),
             arm="M (budget curve)", seed=0, validation_seed=seeds.BUDGET_VALIDATION_SEED))
+        return extra, recipe
+
+    def known_budget(self) -> tuple[int, dict[str, Any] | None] | None:
+        """budget_steps() when it needs no training: a given budget, or the auto budget's
+        recorded curve (RECORDS/budget, else OUT/budget/curve.json); None: not decided yet."""
+        if self.budget != "auto":
+            return int(self.budget), None
+        _, recipe = self._budget_run()
+        record = None if self.records is None else self.records / "budget"
+        if record is not None and read_record(record, recipe) is not None:
+            curve = json.loads((record / "curve.json").read_text())
+            return int(curve["budget"]), curve
+        path, made_with = self.out / "budget" / "curve.json", self.out / "budget" / "recipe.json"
+        if path.is_file() and made_with.is_file() and not recipe_difference(
+                json.loads(made_with.read_text()), recipe):
+            curve = json.loads(path.read_text())
+            return int(curve["budget"]), curve
+        return None
+
+    def budget_steps(self) -> tuple[int, dict[str, Any] | None]:
+        """(the step budget, the validation curve it came from or None for a given budget)."""
+        if self.budget != "auto":
+            return int(self.budget), None
+        from drjax.experiments import paper_report
+
+        path = self.out / "budget" / "curve.json"
+        longest = self.sizes.max_budget
+        extra, recipe = self._budget_run()
         record = None if self.records is None else self.records / "budget"
         if record is not None and read_record(record, recipe) is not None:
             curve = json.loads((record / "curve.json").read_text())

@@ -1,0 +1,133 @@
+"""Where the paper's grid stands: `drjax experiment paper --out DIR --publish DOCS --status`.
+
+Read from the records and OUT only, so it runs beside a training of the grid (it takes no lock,
+trains nothing, prepares no data, opens no checkpoint): for the budget, each of O's
+learning-rate candidates and each (arm, training seed), one of
+- "recorded": its record is in RECORDS (the committed result; with its sealed depth error);
+- "finished": trained and scored under OUT, recorded by the next run of the command;
+- "trained": every step checkpointed under OUT, not scored yet;
+- "training": under OUT with checkpoints (the same command resumes from the latest);
+- "not started";
+- "waits": O and O+M while O's learning rate is not chosen, every run while the budget is not.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+from typing import Any
+
+from drjax.experiments.paper_records import read_record
+
+
+def _checkpoint_steps(workdir: pathlib.Path) -> list[int]:
+    """The finished checkpoints' steps in a training workdir, read from the folder names only
+    (an in-progress save has a temporary name; opening a checkpoint manager here could touch a
+    folder another process is training in)."""
+    folder = workdir / "checkpoints"
+    if not folder.is_dir():
+        return []
+    return sorted(int(p.name) for p in folder.iterdir() if p.is_dir() and p.name.isdigit())
+
+
+def _run_state(run_dir: pathlib.Path, steps: int) -> dict[str, Any]:
+    """A run folder's state: "finished" (scored on the sealed set), "trained" (every step
+    checkpointed, not scored yet), "training" (the latest checkpoint) or "not started"."""
+    if (run_dir / "sealed.json").is_file():
+        return {"state": "finished", "steps": steps}
+    saved = _checkpoint_steps(run_dir / "train")
+    if saved and saved[-1] >= steps:
+        return {"state": "trained", "steps": steps}
+    if saved:
+        return {"state": "training", "checkpoint": saved[-1], "steps": steps}
+    return {"state": "not started", "steps": steps}
+
+
+def _sealed_depth_error(rows) -> float:
+    from drjax.experiments.paper_report import arm_metrics
+
+    return float(arm_metrics([rows])["depth_error"]["mean"])
+
+
+def grid_status(paper) -> dict[str, Any]:
+    """{"budget", "learning_rate", "runs"} for `paper` (a drjax.experiments.paper.Paper); each
+    entry has "state" (see the module docstring) and what that state knows: "steps",
+    "checkpoint", "depth_error" (sealed, m, for a recorded run), "wall_seconds", "chosen"."""
+    known = paper.known_budget()
+    if known is None:
+        return {"budget": _run_state(paper.out / "budget", paper.sizes.max_budget),
+                "learning_rate": {"state": "waits"},
+                "runs": {f"{arm}:{seed}": {"state": "waits"} for arm, seed in paper.grid()}}
+    steps, curve = known
+    status = {"budget": {"state": "recorded" if curve is not None else "given",
+                         "steps": steps}}
+    status["learning_rate"] = _learning_rate_status(paper, steps)
+    status["runs"] = {f"{arm}:{seed}": _arm_status(paper, arm, seed, steps)
+                      for arm, seed in paper.grid()}
+    return status
+
+
+def _learning_rate_status(paper, steps: int) -> dict[str, Any]:
+    choice = paper.known_rate(steps)
+    sweep = paper.sweep_steps(steps)
+    candidates = {}
+    for rate in paper.sizes.learning_rates:
+        record = None if paper.records is None else paper.records / "O" / f"lr{rate:g}"
+        if record is not None and (record / "validation.json").is_file():
+            score = json.loads((record / "validation.json").read_text())
+            candidates[f"{rate:g}"] = {"state": "recorded", "steps": sweep,
+                                       "depth_error": float(score["depth_error"])}
+            continue
+        name = f"O_lr{rate:g}" if sweep == steps else f"O_sweep_lr{rate:g}"
+        candidates[f"{rate:g}"] = _run_state(paper.run_dir(name, 0), sweep)
+    state = "recorded" if choice is not None else "waits"
+    return {"state": state, "chosen": None if choice is None else float(choice["chosen"]),
+            "sweep_steps": sweep, "candidates": candidates}
+
+
+def _arm_status(paper, arm: str, seed: int, steps: int) -> dict[str, Any]:
+    recipe = paper.arm_recipe(arm, seed, steps)
+    if recipe is None:
+        return {"state": "waits", "steps": steps}
+    record_dir = paper.record_dir(arm, seed)
+    if record_dir is not None:
+        record = read_record(record_dir, {**recipe, "sealed": paper.sealed_key()})
+        if record is not None and "rows" in record:
+            return {"state": "recorded", "steps": steps,
+                    "depth_error": _sealed_depth_error(record["rows"]),
+                    "wall_seconds": float(record["run"]["wall_seconds"])}
+    name = arm if arm != "O" else f"O_lr{recipe['learning_rate']:g}"
+    return _run_state(paper.run_dir(name, seed), steps)
+
+
+def _describe(entry: dict[str, Any]) -> str:
+    state = entry["state"]
+    if state == "training":
+        return f"training: checkpoint {entry['checkpoint']} of {entry['steps']} steps"
+    if state == "recorded" and "depth_error" in entry:
+        more = (f", {entry['wall_seconds']:.0f} s" if "wall_seconds" in entry else "")
+        return f"recorded: {entry['depth_error']:.3f} m{more}"
+    if state == "waits":
+        return "waits for O's learning rate" if "steps" in entry else "waits for the budget"
+    return state
+
+
+def markdown(status: dict[str, Any]) -> str:
+    """The status as a short text: one line for the budget and O's learning rate, then a
+    table of the runs (depth errors on the sealed set)."""
+    budget = status["budget"]
+    lines = ["budget: " + (f"{budget['steps']} steps ({budget['state']})"
+                           if budget["state"] in ("recorded", "given") else _describe(budget))]
+    rate = status["learning_rate"]
+    if rate["state"] == "recorded":
+        lines.append(f"O's learning rate: {rate['chosen']:g} (recorded)")
+    elif "candidates" in rate:
+        lines.append(f"O's learning rate: not chosen yet; candidates of {rate['sweep_steps']} "
+                     "steps (validation depth error): " + "; ".join(
+                         f"{name} {_describe(entry)}"
+                         for name, entry in rate["candidates"].items()))
+    else:
+        lines.append("O's learning rate: waits for the budget")
+    lines += ["", "| run | state |", "|---|---|"]
+    lines += [f"| {run} | {_describe(entry)} |" for run, entry in status["runs"].items()]
+    return "\n".join(lines) + "\n"
