@@ -496,18 +496,25 @@ def test_status_reads_where_the_grid_stands_without_training_or_writing(
     checkpoints = elsewhere / "runs" / "A" / "seed1" / "train" / "checkpoints"
     (checkpoints / "1").mkdir(parents=True)
     (checkpoints / "2.orbax-checkpoint-tmp-1").mkdir()  # a save in progress is not a step
+    (checkpoints.parent / "metrics.jsonl").write_text('{"step": 1}\n{"step": 2}\n{"st')
+    started = elsewhere / "runs" / "O_plus_M" / "seed1"  # trained, no checkpoint saved yet
+    started.mkdir(parents=True)
+    (started / "run.json").write_text("{}")
     capsys.readouterr()
     assert cli.main(fresh(quick, records, elsewhere, "--status")) == 0
     text = capsys.readouterr().out
     table = json.loads((records / "M" / "seed0" / "sealed.json").read_text())["table"]
     m0 = sum(table["columns"]["refined_depth_error"]) / len(table["ids"])
     assert f"| M:0 | recorded: {m0:.3f} m, " in text
-    assert steps > 2 and f"| A:1 | training: checkpoint 1 of {steps} steps |" in text
-    assert "| O+M:0 | not started |" in text and "| O+M:1 | not started |" in text
+    assert steps > 2
+    assert f"| A:1 | training: checkpoint 1 of {steps} steps, logged step 2 |" in text
+    assert "| O+M:0 | not started |" in text
+    assert f"| O+M:1 | training: no checkpoint yet of {steps} steps |" in text
     assert text.startswith(f"budget: {steps} steps (recorded)\nO's learning rate: ")
     # It wrote nothing, not even the folder lock a training takes.
     assert sorted(p.name for p in elsewhere.rglob("*")) == sorted(
-        ["runs", "A", "seed1", "train", "checkpoints", "1", "2.orbax-checkpoint-tmp-1"])
+        ["runs", "A", "seed1", "train", "checkpoints", "1", "2.orbax-checkpoint-tmp-1",
+         "metrics.jsonl", "O_plus_M", "seed1", "run.json"])
 
 
 def test_regenerated_results_pages_keep_the_paper_section_and_the_seeds(tmp_path):

@@ -6,7 +6,7 @@ learning-rate candidates and each (arm, training seed), one of
 - "recorded": its record is in RECORDS (the committed result; with its sealed depth error);
 - "finished": trained and scored under OUT, recorded by the next run of the command;
 - "trained": every step checkpointed under OUT, not scored yet;
-- "training": under OUT with checkpoints (the same command resumes from the latest);
+- "training": started under OUT (the same command resumes from its latest checkpoint);
 - "not started";
 - "waits": O and O+M while O's learning rate is not chosen, every run while the budget is not.
 """
@@ -30,16 +30,31 @@ def _checkpoint_steps(workdir: pathlib.Path) -> list[int]:
     return sorted(int(p.name) for p in folder.iterdir() if p.is_dir() and p.name.isdigit())
 
 
+def _logged_step(workdir: pathlib.Path) -> int | None:
+    """The last step in the workdir's metrics log (None: nothing logged yet)."""
+    path = workdir / "metrics.jsonl"
+    if not path.is_file():
+        return None
+    for line in reversed(path.read_text().splitlines()):
+        try:
+            return int(json.loads(line)["step"])
+        except (ValueError, KeyError, TypeError):
+            continue  # a line being written, or not a step's
+    return None
+
+
 def _run_state(run_dir: pathlib.Path, steps: int) -> dict[str, Any]:
     """A run folder's state: "finished" (scored on the sealed set), "trained" (every step
-    checkpointed, not scored yet), "training" (the latest checkpoint) or "not started"."""
+    checkpointed, not scored yet), "training" (the latest checkpoint, None before the first)
+    or "not started"."""
     if (run_dir / "sealed.json").is_file():
         return {"state": "finished", "steps": steps}
     saved = _checkpoint_steps(run_dir / "train")
     if saved and saved[-1] >= steps:
         return {"state": "trained", "steps": steps}
-    if saved:
-        return {"state": "training", "checkpoint": saved[-1], "steps": steps}
+    if saved or (run_dir / "run.json").is_file():
+        return {"state": "training", "checkpoint": saved[-1] if saved else None,
+                "logged": _logged_step(run_dir / "train"), "steps": steps}
     return {"state": "not started", "steps": steps}
 
 
@@ -103,7 +118,10 @@ def _arm_status(paper, arm: str, seed: int, steps: int) -> dict[str, Any]:
 def _describe(entry: dict[str, Any]) -> str:
     state = entry["state"]
     if state == "training":
-        return f"training: checkpoint {entry['checkpoint']} of {entry['steps']} steps"
+        saved = "no checkpoint yet" if entry["checkpoint"] is None else \
+            f"checkpoint {entry['checkpoint']}"
+        logged = "" if entry.get("logged") is None else f", logged step {entry['logged']}"
+        return f"training: {saved} of {entry['steps']} steps{logged}"
     if state == "recorded" and "depth_error" in entry:
         more = (f", {entry['wall_seconds']:.0f} s" if "wall_seconds" in entry else "")
         return f"recorded: {entry['depth_error']:.3f} m{more}"
