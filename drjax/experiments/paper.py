@@ -312,15 +312,20 @@ class Paper:
             arm="M (budget curve)", seed=0, validation_seed=seeds.BUDGET_VALIDATION_SEED))
         return extra, recipe
 
+    def _recorded_curve(self, recipe: dict[str, Any]) -> dict[str, Any] | None:
+        record = None if self.records is None else self.records / "budget"
+        if record is not None and read_record(record, recipe) is not None:
+            return json.loads((record / "curve.json").read_text())
+        return None
+
     def known_budget(self) -> tuple[int, dict[str, Any] | None] | None:
         """budget_steps() when it needs no training: a given budget, or the auto budget's
         recorded curve (RECORDS/budget, else OUT/budget/curve.json); None: not decided yet."""
         if self.budget != "auto":
             return int(self.budget), None
         _, recipe = self._budget_run()
-        record = None if self.records is None else self.records / "budget"
-        if record is not None and read_record(record, recipe) is not None:
-            curve = json.loads((record / "curve.json").read_text())
+        curve = self._recorded_curve(recipe)
+        if curve is not None:
             return int(curve["budget"]), curve
         path, made_with = self.out / "budget" / "curve.json", self.out / "budget" / "recipe.json"
         if path.is_file() and made_with.is_file() and not recipe_difference(
@@ -338,10 +343,10 @@ class Paper:
         path = self.out / "budget" / "curve.json"
         longest = self.sizes.max_budget
         extra, recipe = self._budget_run()
-        record = None if self.records is None else self.records / "budget"
-        if record is not None and read_record(record, recipe) is not None:
-            curve = json.loads((record / "curve.json").read_text())
+        curve = self._recorded_curve(recipe)
+        if curve is not None:
             return int(curve["budget"]), curve
+        record = None if self.records is None else self.records / "budget"
         config = self.refiner_config(REFINER_MODES["M"], seed=0, steps=longest,
                                      data_dir=self.training_data(), extra=extra)
         run_dir = self.out / "budget"
@@ -430,10 +435,10 @@ class Paper:
         self._record_rate(choice)
         return chosen, choice
 
-    def candidate_score(self, steps: int, rate: float) -> dict[str, float]:
-        """O's validation scores (the fine-tuned backbone's summary) at learning rate `rate`,
-        training seed 0, sweep_steps(steps) steps: from its record (RECORDS/O/lr<rate>/), so that
-        the candidates can be spread over sessions, else trained, scored and recorded."""
+    def candidate(self, steps: int, rate: float
+                  ) -> tuple[dict[str, Any], pathlib.Path | None, str]:
+        """(recipe, record folder or None, run name under OUT/runs) of O's learning-rate
+        candidate `rate` for a budget of `steps`."""
         sweep = self.sweep_steps(steps)
         validation = {"seed": seeds.LEARNING_RATE_VALIDATION_SEED,
                       "pairs": self.sizes.validation_pairs, "max_depth": float(self.max_depth)}
@@ -441,13 +446,34 @@ class Paper:
                                        arm="O", seed=0, learning_rate=rate)),
                   "validation": validation}
         record = None if self.records is None else self.records / "O" / f"lr{rate:g}"
+        # At the whole budget the candidate is O:0 itself (one_step reuses its folder).
+        name = f"O_lr{rate:g}" if sweep == steps else f"O_sweep_lr{rate:g}"
+        return recipe, record, name
+
+    def recorded_candidate(self, steps: int, rate: float) -> dict[str, float] | None:
+        """The candidate's recorded validation scores (None: not recorded; a record of
+        another recipe is refused, naming the difference)."""
+        recipe, record, _ = self.candidate(steps, rate)
         if record is not None and read_record(record, recipe) is not None:
             return json.loads((record / "validation.json").read_text())
-        # At the whole budget the candidate is O:0 itself (one_step reuses its folder).
-        name = f"lr{rate:g}" if sweep == steps else f"sweep_lr{rate:g}"
-        workdir = self.one_step_run(0, sweep, rate, f"O_{name}")
+        return None
+
+    def arm_run_name(self, arm: str, recipe: dict[str, Any] | None) -> str:
+        """The folder name under OUT/runs of an arm's run (O's names its learning rate)."""
+        return arm if arm != "O" or recipe is None else f"O_lr{recipe['learning_rate']:g}"
+
+    def candidate_score(self, steps: int, rate: float) -> dict[str, float]:
+        """O's validation scores (the fine-tuned backbone's summary) at learning rate `rate`,
+        training seed 0, sweep_steps(steps) steps: from its record (RECORDS/O/lr<rate>/), so that
+        the candidates can be spread over sessions, else trained, scored and recorded."""
+        score = self.recorded_candidate(steps, rate)
+        if score is not None:
+            return score
+        sweep = self.sweep_steps(steps)
+        recipe, record, name = self.candidate(steps, rate)
+        workdir = self.one_step_run(0, sweep, rate, name)
         data = self.validation(seeds.LEARNING_RATE_VALIDATION_SEED, str(workdir),
-                               tag=f"-O-{name.replace('_', '-')}")
+                               tag="-" + name.replace("_", "-"))
         score = backbone_scores(data, self.max_depth, self.progress).summary["backbone"]
         if record is not None:
             write_record(record, recipe=recipe, run_dir=workdir.parent, paper=self,
@@ -551,8 +577,7 @@ def collect_run(paper: Paper, arm: str, seed: int, steps: int) -> dict[str, Any]
             return {"rows": record["rows"], "wall_seconds": record["run"]["wall_seconds"],
                     "workdir": None, "machine": record["run"].get("machine")}
     if (arm, seed) not in paper.selected():
-        name = arm if arm != "O" or recipe is None else f"O_lr{recipe['learning_rate']:g}"
-        folder = paper.run_dir(name, seed)
+        folder = paper.run_dir(paper.arm_run_name(arm, recipe), seed)
         if recipe is None or not (folder / "sealed.json").is_file() or recipe_difference(
                 json.loads((folder / "recipe.json").read_text()), recipe):
             return None

@@ -87,14 +87,13 @@ def _learning_rate_status(paper, steps: int) -> dict[str, Any]:
     sweep = paper.sweep_steps(steps)
     candidates = {}
     for rate in paper.sizes.learning_rates:
-        record = None if paper.records is None else paper.records / "O" / f"lr{rate:g}"
-        if record is not None and (record / "validation.json").is_file():
-            score = json.loads((record / "validation.json").read_text())
+        score = paper.recorded_candidate(steps, rate)
+        if score is not None:
             candidates[f"{rate:g}"] = {"state": "recorded", "steps": sweep,
                                        "depth_error": float(score["depth_error"])}
-            continue
-        name = f"O_lr{rate:g}" if sweep == steps else f"O_sweep_lr{rate:g}"
-        candidates[f"{rate:g}"] = _run_state(paper.run_dir(name, 0), sweep)
+        else:
+            _, _, name = paper.candidate(steps, rate)
+            candidates[f"{rate:g}"] = _run_state(paper.run_dir(name, 0), sweep)
     state = "recorded" if choice is not None else "waits"
     return {"state": state, "chosen": None if choice is None else float(choice["chosen"]),
             "sweep_steps": sweep, "candidates": candidates}
@@ -111,8 +110,7 @@ def _arm_status(paper, arm: str, seed: int, steps: int) -> dict[str, Any]:
             return {"state": "recorded", "steps": steps,
                     "depth_error": _sealed_depth_error(record["rows"]),
                     "wall_seconds": float(record["run"]["wall_seconds"])}
-    name = arm if arm != "O" else f"O_lr{recipe['learning_rate']:g}"
-    return _run_state(paper.run_dir(name, seed), steps)
+    return _run_state(paper.run_dir(paper.arm_run_name(arm, recipe), seed), steps)
 
 
 def _describe(entry: dict[str, Any]) -> str:
