@@ -110,6 +110,57 @@ def test_the_surface_number_is_zero_on_a_true_plane_and_grows_with_texture():
     assert not analysis.planar_pixels(bent)[5, 14:16].any()
 
 
+def test_the_surface_pool_keeps_each_images_number_for_an_interval_over_images():
+    rows_, cols = np.mgrid[0:20, 0:30].astype(np.float64)
+    plane = 1.0 / (0.05 + 0.001 * rows_ + 0.0005 * cols)
+    pool = analysis.SurfacePool()
+    for amplitude in (0.01, 0.02, 0.03, 0.04, 0.05):  # DR halves a checkerboard texture
+        texture = 1.0 + amplitude * ((rows_ + cols) % 2)
+        pool({"depth_gt": plane}, {"depth_backbone": plane * texture,
+                                   "depth": plane * (1.0 + (texture - 1.0) / 2)},
+             np.ones(plane.shape, bool))
+    summary = pool.summary()
+    change = summary["per_image"]
+    assert change["items"] == 5
+    assert change["relative"] == pytest.approx(-0.5, rel=0.05)
+    assert change["ci95"][1] < 0 < change["before"]
+    assert summary["refined"] == pytest.approx(summary["backbone"] / 2, rel=0.05)
+    with pytest.raises(ValueError, match="N >= 2"):
+        analysis.paired_change(np.ones(1), np.ones(1))
+
+
+def test_the_targets_say_met_or_not_and_the_claim_behind_each_with_its_verdict():
+    backbone = [{**row, "refined_epe": 1.0, "refined_d1_3px": 0.06}
+                for row in rows([2.0, 2.2, 1.8, 2.0, 2.1, 1.9])]
+    m = [[{**row, "refined_epe": 1.0 + 0.01 * k, "refined_d1_3px": 0.06}
+          for k, row in enumerate(rows(values))]
+         for values in ([1.8, 2.0, 1.6, 1.8, 1.9, 1.7], [1.81, 1.99, 1.61, 1.8, 1.9, 1.69])]
+    arms = {"M": {"rows": m, "training_seeds": [0, 1], "steps": 1, "wall_seconds": 1.0}}
+    comparisons = {"M vs A": {"ci95_half_width_fraction": 0.008},
+                   "M vs A_s": {"ci95_half_width_fraction": 0.004}}
+    figures = {"quadratic": {"far_bins": {"beyond_m": 50.0, "bins": 50,
+                                          "bins_lower_after": 42}},
+               "surface": {"backbone": 0.0258, "refined": 0.0261, "planar_pixels": 100,
+                           "per_image": analysis.paired_change(np.array([1.0, 1.1, 0.9]),
+                                                               np.array([1.05, 1.14, 0.96]))}}
+    found = paper_report.targets(backbone, arms, comparisons, figures)
+    error = found["depth_error"]
+    assert error["relative"] == pytest.approx(-0.1, abs=1e-3)  # -0.2 m of 2.0 m
+    assert error["verdict"] == "reproduces" and error["met"] is False  # not -15.5 %
+    assert found["epe"]["difference"] > 0 and found["epe"]["met"] is False  # worse everywhere
+    assert found["d1_3px"]["met"] is True  # equal: not worse
+    far = found["far_bins"]
+    assert far["share"] == pytest.approx(0.84) and far["met"] is False  # below 90 %
+    assert far["ci95"][0] > 0.5 and far["verdict"] == "reproduces"  # but most bins
+    assert found["surface"]["met"] is False and found["surface"]["verdict"] == (
+        "does not reproduce")
+    assert found["precision"] == {"widest": 0.008, "target": 0.02, "met": True}
+    assert paper_report.targets(backbone, {}, comparisons, figures) == {}
+    text = "\n".join(paper_report._target_lines(found))
+    assert "| Table 1: depth error | -0.200 m (-10.0 %" in text
+    assert "| 42 of 50 (84 %" in text and "**not met**" in text
+
+
 def test_the_naive_additive_residual_is_metres_not_rescaled_per_image():
     inputs = dict(left=np.full((1, 8, 8, 3), 0.5, np.float32),
                   right=np.full((1, 8, 8, 3), 0.5, np.float32),
@@ -318,7 +369,11 @@ def numbers(tree):
 @pytest.mark.slow
 def test_quick_mode_writes_the_json_with_exactly_the_issue_keys(quick):
     report = copy.deepcopy(quick["report"])
-    assert set(report) == {"sealed", "backbone", "arms", "comparisons", "shipping"}
+    assert set(report) == {"sealed", "backbone", "arms", "comparisons", "shipping", "targets"}
+    found = report.pop("targets")  # drjax's extension: the issue's targets, met or not
+    assert {"depth_error", "epe", "d1_3px", "precision"} <= set(found)
+    assert all(isinstance(target["met"], bool) for target in found.values())
+    assert found["depth_error"]["verdict"] in paper_report.VERDICTS
     shipping = report.pop("shipping")  # drjax's extension: item 4's decision, on validation
     assert set(shipping) == {"comparison", "means", "ship", "m_seed", "validation"}
     assert isinstance(shipping.pop("ship"), bool) and shipping["m_seed"] == 0

@@ -219,21 +219,53 @@ def surface_error(depth: np.ndarray, depth_gt: np.ndarray, pixels: np.ndarray
 
 class SurfacePool:
     """Mean surface error (`surface_error`) of backbone and refined depth over the planar
-    evaluated pixels of every image (an on_image hook)."""
+    evaluated pixels of every image (an on_image hook), and per image, so that DR's change has
+    an interval over images."""
 
     def __init__(self, *, tolerance: float = 1e-3):
         self.tolerance = tolerance
         self.sums = {"backbone": 0.0, "refined": 0.0}
         self.count = 0
+        self.images: list[tuple[float, float]] = []  # (backbone, refined) mean per image
 
     def __call__(self, example, prediction, mask) -> None:
         gt = np.asarray(example["depth_gt"], np.float32)
         pixels = planar_pixels(gt, tolerance=self.tolerance) & np.asarray(mask, bool)
+        totals = {}
         for name, key in (("backbone", "depth_backbone"), ("refined", "depth")):
             total, count = surface_error(np.asarray(prediction[key]), gt, pixels)
             self.sums[name] += total
+            totals[name] = total
         self.count += count
+        if count:
+            self.images.append((totals["backbone"] / count, totals["refined"] / count))
 
     def summary(self) -> dict[str, Any]:
+        """{"backbone", "refined"} pooled over pixels, "planar_pixels", "tolerance", and
+        "per_image": paired_change of the per-image means (None below 2 images)."""
         means = {k: (v / self.count if self.count else None) for k, v in self.sums.items()}
-        return {**means, "planar_pixels": self.count, "tolerance": self.tolerance}
+        per_image = None
+        if len(self.images) >= 2:
+            before, after = np.array(self.images, np.float64).T
+            per_image = paired_change(before, after)
+        return {**means, "planar_pixels": self.count, "tolerance": self.tolerance,
+                "per_image": per_image}
+
+
+def paired_change(before: np.ndarray, after: np.ndarray) -> dict[str, Any]:
+    """after - before over N >= 2 paired items (images): {"items", "before", "after" (means),
+    "difference" (mean), "se", "ci95" (Student's t, N - 1 dof), "relative" (difference /
+    mean before)}. before, after: (N,) in one unit."""
+    import scipy.stats
+
+    before, after = np.asarray(before, np.float64), np.asarray(after, np.float64)
+    if before.shape != after.shape or before.ndim != 1 or len(before) < 2:
+        raise ValueError(f"paired_change needs two (N,) arrays with N >= 2, got {before.shape} "
+                         f"and {after.shape}")
+    delta = after - before
+    difference, se = float(delta.mean()), float(delta.std(ddof=1) / np.sqrt(len(delta)))
+    half = float(scipy.stats.t.ppf(0.975, len(delta) - 1)) * se
+    base = float(before.mean())
+    return {"items": int(len(delta)), "before": base, "after": float(after.mean()),
+            "difference": difference, "se": se, "ci95": [difference - half, difference + half],
+            "relative": difference / base if base else None}

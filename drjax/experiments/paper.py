@@ -668,6 +668,9 @@ def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:
                "ship": ship, **{k: v for k, v in figures.items() if k != "key"}}
     if ship is not None:
         report["shipping"] = ship
+    found_targets = paper_report.targets(backbone_rows, arms, report["comparisons"], figures)
+    if found_targets:
+        report["targets"] = found_targets
     section = paper_report.markdown(report, details)
     evaluate.write_json(paper.out / "paper_comparisons.json", report)
     evaluate.write_json(paper.out / "paper_details.json", details)

@@ -14,6 +14,9 @@ from drjax.experiments import _common, seeds
 from drjax.experiments.paper_records import portable, read_record, recipe_difference, write_record
 
 OTHER_CAMERA = {"focal": 1000.0, "baseline": 0.25}
+# Bumped when m_figures measures more: OUT/paper/figures.json of an older format is remade.
+# 2: the surface number per image (its "per_image" interval).
+FIGURES_FORMAT = 2
 
 
 def m_figures(paper, workdir: pathlib.Path) -> dict[str, Any]:
@@ -23,8 +26,9 @@ def m_figures(paper, workdir: pathlib.Path) -> dict[str, Any]:
 
     path = paper.out / "paper" / "figures.json"
     key = json.loads((workdir.parent / "recipe.json").read_text())
-    if path.is_file() and json.loads(path.read_text())["key"] == key:
-        figures = json.loads(path.read_text())
+    cached = json.loads(path.read_text()) if path.is_file() else {}
+    if cached.get("key") == key and cached.get("format") == FIGURES_FORMAT:
+        figures = cached
         if paper.records is not None:
             evaluate.write_json(paper.records / "M" / "figures.json", portable(figures))
         return figures
@@ -52,8 +56,8 @@ def m_figures(paper, workdir: pathlib.Path) -> dict[str, Any]:
         progress=paper.progress, cameras={
             "trained camera": {"data_dir": sealed, "split": "all", **trained},
             "other camera": {"data_dir": other, "split": "all", **OTHER_CAMERA}})
-    figures = {"key": key, "quadratic": quadratic, "surface": surface.summary(),
-               "crosscal": cross}
+    figures = {"key": key, "format": FIGURES_FORMAT, "quadratic": quadratic,
+               "surface": surface.summary(), "crosscal": cross}
     evaluate.write_json(path, figures)
     if paper.records is not None:
         evaluate.write_json(paper.records / "M" / "figures.json", portable(figures))

@@ -4,6 +4,9 @@
 - `arm_metrics`: an arm's mean +- standard error over training seeds.
 - `compare`: the paired per-image difference of two arms with its 95 % interval and verdict.
 - `ship_decision`: whether arm M's weights replace the shipped refiner (on validation scenes).
+- `targets`: the issue's targets on arm M (Table 1's gain, EPE and D1-3px not worse, Fig. 2's
+  far bins, Fig. 1's surface number, the precision), each met or not and the paper's claim
+  behind it with its verdict.
 - `comparisons_json`: docs/learned/paper_comparisons.json; `markdown`: the RESULTS.md section;
   `whole_grid_command`: the command it shows, without `--runs`.
 """
@@ -35,6 +38,9 @@ QUARTER_GAIN = 0.01
 # The issue's precision: a comparison's 95 % interval no wider than +-2 % of the backbone's
 # depth error (the paper's Table 4 gaps are 1.9-5.8 points), else add seeds or sealed pairs.
 PRECISION = 0.02
+DEPTH_GAIN_TARGET = -0.155  # the paper's lowest Table 1 gain, relative to the backbone
+FAR_BINS_TARGET = 0.9  # beyond 50 m, the share of 1-m bins whose median error DR lowers
+NOT_WORSE = ("epe", "d1_3px")
 START, END = "<!-- drjax experiment paper: start -->", "<!-- drjax experiment paper: end -->"
 
 
@@ -225,6 +231,117 @@ def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[
     return report
 
 
+def targets(backbone_rows, arms: Mapping[str, Any], comparisons: Mapping[str, Any],
+            figures: Mapping[str, Any]) -> dict[str, Any]:
+    """The issue's targets on arm M ({} before M has a seed). Each: what was measured, the
+    target, "met", and for those that test one of the paper's claims the claim and its verdict.
+    - "depth_error": M - backbone (compare, the backbone's rows standing in for every training
+      seed), "relative" to the backbone's mean with "relative_ci95"; the claim "DR lowers the
+      depth error" and the target DEPTH_GAIN_TARGET.
+    - "epe", "d1_3px": M - backbone; met when the interval does not lie wholly above 0.
+    - "far_bins" (figures' quadratic, M's first seed): bins beyond 50 m whose median error DR
+      lowers, the share with its exact binomial 95 % interval; the claim "in most far bins"
+      (share > 1/2) and the target FAR_BINS_TARGET.
+    - "surface" (figures' surface number, M's first seed): pooled before and after, and the
+      per-image change with its interval when measured; the claim "DR makes planar surfaces
+      smoother" and the target "lower".
+    - "precision": the widest comparison interval as a fraction of the backbone's error."""
+    if "M" not in arms:
+        return {}
+    m, seeds_m = arms["M"]["rows"], list(arms["M"]["training_seeds"])
+    base = backbone_metrics(backbone_rows)
+    out: dict[str, Any] = {}
+    for metric in ("depth_error", *NOT_WORSE):
+        c = compare(m, [backbone_rows] * len(m), metric=metric, x_seeds=seeds_m,
+                    y_seeds=seeds_m)
+        out[metric] = {**c, "met": bool(c["ci95"][0] <= 0.0)}
+    error = out["depth_error"]
+    reference = base["depth_error"]["mean"]
+    error.update({"relative": error["difference"] / reference,
+                  "relative_ci95": [v / reference for v in error["ci95"]],
+                  "claim": "Table 1: DR lowers the depth error", "target": DEPTH_GAIN_TARGET,
+                  "met": bool(error["difference"] / reference <= DEPTH_GAIN_TARGET)})
+    for metric in NOT_WORSE:
+        out[metric]["target"] = "not worse: the interval not wholly above 0"
+    quadratic = (figures or {}).get("quadratic")
+    if quadratic is not None and quadratic["far_bins"]["bins"]:
+        far = quadratic["far_bins"]
+        share = far["bins_lower_after"] / far["bins"]
+        interval = scipy.stats.binomtest(far["bins_lower_after"], far["bins"]).proportion_ci()
+        out["far_bins"] = {
+            "beyond_m": far["beyond_m"], "bins": far["bins"], "lower": far["bins_lower_after"],
+            "share": share, "ci95": [float(interval.low), float(interval.high)],
+            "claim": f"Fig. 2: beyond {far['beyond_m']:g} m DR lowers the median error in most "
+                     "1-m bins",
+            # "most" is a share above 1/2: the claim holds where 1/2 - share is below 0.
+            "verdict": verdict([0.5 - float(interval.high), 0.5 - float(interval.low)]),
+            "target": FAR_BINS_TARGET, "met": bool(share >= FAR_BINS_TARGET)}
+    surface = (figures or {}).get("surface")
+    if surface is not None and surface.get("planar_pixels"):
+        per_image = surface.get("per_image")
+        out["surface"] = {
+            "backbone": surface["backbone"], "refined": surface["refined"],
+            "relative": evaluate.relative_change(surface["backbone"], surface["refined"]),
+            "per_image": per_image,
+            "claim": "Fig. 1: DR makes planar surfaces smoother (a lower surface number)",
+            "verdict": None if per_image is None else verdict(per_image["ci95"]),
+            "target": "lower after DR",
+            "met": bool(surface["refined"] < surface["backbone"])}
+    if comparisons:
+        widest = max(c["ci95_half_width_fraction"] for c in comparisons.values())
+        out["precision"] = {"widest": widest, "target": PRECISION,
+                            "met": bool(widest <= PRECISION)}
+    return out
+
+
+def _target_lines(found: Mapping[str, Any]) -> list[str]:
+    if not found:
+        return []
+    yes = {True: "met", False: "**not met**"}
+    error = found["depth_error"]
+    low, high = (100 * v for v in error["relative_ci95"])
+    lines = ["The issue's targets, on arm M (mean over its training seeds against the backbone, "
+             "paired per image, 95 % intervals):", "",
+             "| Target | measured | target | | the paper's claim | verdict |",
+             "|---|---|---|---|---|---|",
+             f"| Table 1: depth error | {error['difference']:+.3f} m "
+             f"({100 * error['relative']:+.1f} %, [{low:+.1f}, {high:+.1f}] %) | "
+             f"{100 * DEPTH_GAIN_TARGET:+.1f} % | "
+             f"{yes[error['met']]} | DR lowers the depth error | {error['verdict']} |"]
+    for metric in NOT_WORSE:
+        c = found[metric]
+        cell = (lambda v: f"{100 * v:+.2f} points") if metric != "epe" else (
+            lambda v: f"{v:+.3f} px")
+        lines.append(f"| {evaluate.METRIC_TITLES[metric]} not worse | {cell(c['difference'])} "
+                     f"[{cell(c['ci95'][0])}, {cell(c['ci95'][1])}] | not above 0 | "
+                     f"{yes[c['met']]} | | |")
+    far = found.get("far_bins")
+    if far is not None:
+        lines.append(f"| Fig. 2: bins beyond {far['beyond_m']:g} m with a lower median error "
+                     f"(first seed) | {far['lower']} of {far['bins']} ({100 * far['share']:.0f} %, "
+                     f"[{100 * far['ci95'][0]:.0f}, {100 * far['ci95'][1]:.0f}] %) | "
+                     f"≥ {100 * FAR_BINS_TARGET:.0f} % | {yes[far['met']]} | DR lowers the far "
+                     f"error in most bins | {far['verdict']} |")
+    surface = found.get("surface")
+    if surface is not None:
+        per_image = surface["per_image"]
+        spread = "no per-image interval recorded" if per_image is None else (
+            f"per image {100 * per_image['relative']:+.1f} %, "
+            f"[{100 * per_image['ci95'][0] / per_image['before']:+.1f}, "
+            f"{100 * per_image['ci95'][1] / per_image['before']:+.1f}] %")
+        lines.append(f"| Fig. 1: surface number on planar truth (first seed) | "
+                     f"{surface['backbone']:.4f} → {surface['refined']:.4f} "
+                     f"({100 * surface['relative']:+.1f} %; {spread}) | lower | "
+                     f"{yes[surface['met']]} | DR makes surfaces smoother | "
+                     f"{surface['verdict'] or 'no interval'} |")
+    precision = found.get("precision")
+    if precision is not None:
+        lines.append(f"| Precision: the widest comparison interval | "
+                     f"±{100 * precision['widest']:.1f} % of the backbone | "
+                     f"±{100 * PRECISION:.0f} % | {yes[precision['met']]} | | |")
+    return lines + [""]
+
+
 def _cell(name: str, value: Mapping[str, float]) -> str:
     return evaluate.format_value(name, value["mean"], value["se"])
 
@@ -307,12 +424,8 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
     if report["comparisons"]:
         lines += ["", f"Precision target: every 95 % interval within ±{100 * PRECISION:.0f} % of "
                   f"the backbone's depth error. {met}"]
-    if "M" in report["arms"]:
-        change = evaluate.relative_change(base["depth_error"]["mean"],
-                                          report["arms"]["M"]["metrics"]["depth_error"]["mean"])
-        lines += ["", f"Table 1: arm M changed the depth error by {100 * change:+.1f} % "
-                  "(the paper's lowest gain: -15.5 %)."]
-    lines += [""] + _budget_lines(details.get("budget")) + _rate_lines(details.get("learning_rate"))
+    lines += [""] + _target_lines(report.get("targets", {}))
+    lines += _budget_lines(details.get("budget")) + _rate_lines(details.get("learning_rate"))
     lines += _ship_lines(details.get("ship"))
     lines += _figure_lines(details)
     return "\n".join(lines) + "\n"
