@@ -295,33 +295,39 @@ def targets(backbone_rows, arms: Mapping[str, Any], comparisons: Mapping[str, An
 
 
 def _target_lines(found: Mapping[str, Any]) -> list[str]:
+    """The targets table: target, measured, the target's value, met, the claim, its verdict."""
     if not found:
         return []
-    yes = {True: "met", False: "**not met**"}
+    met = {True: "met", False: "**not met**"}
+
+    def row(name, measured, wanted, key, claim="", said=""):
+        return f"| {name} | {measured} | {wanted} | {met[found[key]['met']]} | {claim} | {said} |"
+
     error = found["depth_error"]
     low, high = (100 * v for v in error["relative_ci95"])
     lines = ["The issue's targets, on arm M (mean over its training seeds against the backbone, "
              "paired per image, 95 % intervals):", "",
              "| Target | measured | target | | the paper's claim | verdict |",
              "|---|---|---|---|---|---|",
-             f"| Table 1: depth error | {error['difference']:+.3f} m "
-             f"({100 * error['relative']:+.1f} %, [{low:+.1f}, {high:+.1f}] %) | "
-             f"{100 * DEPTH_GAIN_TARGET:+.1f} % | "
-             f"{yes[error['met']]} | DR lowers the depth error | {error['verdict']} |"]
+             row("Table 1: depth error", f"{error['difference']:+.3f} m "
+                 f"({100 * error['relative']:+.1f} %, [{low:+.1f}, {high:+.1f}] %)",
+                 f"{100 * DEPTH_GAIN_TARGET:+.1f} %", "depth_error",
+                 "DR lowers the depth error", error["verdict"])]
     for metric in NOT_WORSE:
         c = found[metric]
-        cell = (lambda v: f"{100 * v:+.2f} points") if metric != "epe" else (
-            lambda v: f"{v:+.3f} px")
-        lines.append(f"| {evaluate.METRIC_TITLES[metric]} not worse | {cell(c['difference'])} "
-                     f"[{cell(c['ci95'][0])}, {cell(c['ci95'][1])}] | not above 0 | "
-                     f"{yes[c['met']]} | | |")
+        cell = (lambda v: f"{v:+.3f} px") if metric == "epe" else (
+            lambda v: f"{100 * v:+.2f} points")
+        lines.append(row(f"{evaluate.METRIC_TITLES[metric]} not worse",
+                         f"{cell(c['difference'])} [{cell(c['ci95'][0])}, {cell(c['ci95'][1])}]",
+                         "not above 0", metric))
     far = found.get("far_bins")
     if far is not None:
-        lines.append(f"| Fig. 2: bins beyond {far['beyond_m']:g} m with a lower median error "
-                     f"(first seed) | {far['lower']} of {far['bins']} ({100 * far['share']:.0f} %, "
-                     f"[{100 * far['ci95'][0]:.0f}, {100 * far['ci95'][1]:.0f}] %) | "
-                     f"≥ {100 * FAR_BINS_TARGET:.0f} % | {yes[far['met']]} | DR lowers the far "
-                     f"error in most bins | {far['verdict']} |")
+        lines.append(row(
+            f"Fig. 2: bins beyond {far['beyond_m']:g} m with a lower median error (first seed)",
+            f"{far['lower']} of {far['bins']} ({100 * far['share']:.0f} %, "
+            f"[{100 * far['ci95'][0]:.0f}, {100 * far['ci95'][1]:.0f}] %)",
+            f"≥ {100 * FAR_BINS_TARGET:.0f} %", "far_bins",
+            "DR lowers the far error in most bins", far["verdict"]))
     surface = found.get("surface")
     if surface is not None:
         per_image = surface["per_image"]
@@ -329,16 +335,14 @@ def _target_lines(found: Mapping[str, Any]) -> list[str]:
             f"per image {100 * per_image['relative']:+.1f} %, "
             f"[{100 * per_image['ci95'][0] / per_image['before']:+.1f}, "
             f"{100 * per_image['ci95'][1] / per_image['before']:+.1f}] %")
-        lines.append(f"| Fig. 1: surface number on planar truth (first seed) | "
-                     f"{surface['backbone']:.4f} → {surface['refined']:.4f} "
-                     f"({100 * surface['relative']:+.1f} %; {spread}) | lower | "
-                     f"{yes[surface['met']]} | DR makes surfaces smoother | "
-                     f"{surface['verdict'] or 'no interval'} |")
-    precision = found.get("precision")
-    if precision is not None:
-        lines.append(f"| Precision: the widest comparison interval | "
-                     f"±{100 * precision['widest']:.1f} % of the backbone | "
-                     f"±{100 * PRECISION:.0f} % | {yes[precision['met']]} | | |")
+        lines.append(row("Fig. 1: surface number on planar truth (first seed)",
+                         f"{surface['backbone']:.4f} → {surface['refined']:.4f} "
+                         f"({100 * surface['relative']:+.1f} %; {spread})", "lower", "surface",
+                         "DR makes surfaces smoother", surface["verdict"] or "no interval"))
+    if "precision" in found:
+        lines.append(row("Precision: the widest comparison interval",
+                         f"±{100 * found['precision']['widest']:.1f} % of the backbone",
+                         f"±{100 * PRECISION:.0f} %", "precision"))
     return lines + [""]
 
 
