@@ -572,6 +572,28 @@ def test_status_reads_where_the_grid_stands_without_training_or_writing(
          "metrics.jsonl", "O_plus_M", "seed1", "run.json"])
 
 
+def test_status_gives_a_training_runs_pace_from_two_checkpoints_of_its_open_session(tmp_path):
+    import os
+
+    from drjax.experiments import paper_status
+
+    run = tmp_path / "O_lr0.0001" / "seed0"
+    for step in (250, 500):
+        (run / "train" / "checkpoints" / str(step)).mkdir(parents=True)
+    os.utime(run / "train" / "checkpoints" / "250", (1000.0, 1000.0))
+    os.utime(run / "train" / "checkpoints" / "500", (1500.0, 1500.0))
+    session = {"started": 900.0, "seconds": None, "finished": False}
+    (run / "run.json").write_text(json.dumps({"sessions": [session]}))
+    entry = paper_status._run_state(run, 1000, now=1600.0)
+    assert entry["seconds_per_step"] == pytest.approx(2.0)  # 500 s over 250 steps
+    assert entry["seconds_left"] == pytest.approx(500 * 2.0 - 100.0)
+    assert paper_status._describe(entry) == (
+        "training: checkpoint 500 of 1000 steps, 2.0 s/step, about 15 min left")
+    # The first checkpoint from an earlier session: the gap would count the time between them.
+    (run / "run.json").write_text(json.dumps({"sessions": [{**session, "started": 1200.0}]}))
+    assert "seconds_per_step" not in paper_status._run_state(run, 1000, now=1600.0)
+
+
 def test_regenerated_results_pages_keep_the_paper_section_and_the_seeds(tmp_path):
     from drjax.experiments import results
 

@@ -6,7 +6,8 @@ learning-rate candidates and each (arm, training seed), one of
 - "recorded": its record is in RECORDS (the committed result; with its sealed depth error);
 - "finished": trained and scored under OUT, recorded by the next run of the command;
 - "trained": every step checkpointed under OUT, not scored yet;
-- "training": started under OUT (the same command resumes from its latest checkpoint);
+- "training": started under OUT (the same command resumes from its latest checkpoint), with
+  its pace and the time left when its open session saved two checkpoints;
 - "not started";
 - "waits": O and O+M while O's learning rate is not chosen, every run while the budget is not.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import time
 from typing import Any
 
 from drjax.experiments.paper_records import read_record
@@ -43,18 +45,43 @@ def _logged_step(workdir: pathlib.Path) -> int | None:
     return None
 
 
-def _run_state(run_dir: pathlib.Path, steps: int) -> dict[str, Any]:
+def _pace(run_dir: pathlib.Path, saved: list[int]) -> float | None:
+    """Seconds per step between the latest two checkpoints, when both were saved in the run's
+    open session (run.json's last session, not finished: across sessions the gap would count
+    the time between them); None otherwise."""
+    try:
+        sessions = json.loads((run_dir / "run.json").read_text()).get("sessions", [])
+    except (OSError, ValueError):
+        return None  # no record yet, or one being written
+    if len(saved) < 2 or not sessions or sessions[-1].get("seconds") is not None:
+        return None
+    folder = run_dir / "train" / "checkpoints"
+    before, last = ((folder / str(step)).stat().st_mtime for step in saved[-2:])
+    if before < float(sessions[-1]["started"]) or last <= before:
+        return None
+    return (last - before) / (saved[-1] - saved[-2])
+
+
+def _run_state(run_dir: pathlib.Path, steps: int, now: float | None = None) -> dict[str, Any]:
     """A run folder's state: "finished" (scored on the sealed set), "trained" (every step
-    checkpointed, not scored yet), "training" (the latest checkpoint, None before the first)
-    or "not started"."""
+    checkpointed, not scored yet), "training" (the latest checkpoint, None before the first;
+    "seconds_per_step" and "seconds_left" to its last step, at `now`, when _pace knows) or
+    "not started"."""
     if (run_dir / "sealed.json").is_file():
         return {"state": "finished", "steps": steps}
     saved = _checkpoint_steps(run_dir / "train")
     if saved and saved[-1] >= steps:
         return {"state": "trained", "steps": steps}
     if saved or (run_dir / "run.json").is_file():
-        return {"state": "training", "checkpoint": saved[-1] if saved else None,
-                "logged": _logged_step(run_dir / "train"), "steps": steps}
+        entry = {"state": "training", "checkpoint": saved[-1] if saved else None,
+                 "logged": _logged_step(run_dir / "train"), "steps": steps}
+        pace = _pace(run_dir, saved)
+        if pace is not None:
+            since = (time.time() if now is None else now) - (
+                run_dir / "train" / "checkpoints" / str(saved[-1])).stat().st_mtime
+            entry.update(seconds_per_step=pace,
+                         seconds_left=max(0.0, (steps - saved[-1]) * pace - since))
+        return entry
     return {"state": "not started", "steps": steps}
 
 
@@ -119,13 +146,21 @@ def _describe(entry: dict[str, Any]) -> str:
         saved = "no checkpoint yet" if entry["checkpoint"] is None else \
             f"checkpoint {entry['checkpoint']}"
         logged = "" if entry.get("logged") is None else f", logged step {entry['logged']}"
-        return f"training: {saved} of {entry['steps']} steps{logged}"
+        pace = "" if "seconds_per_step" not in entry else (
+            f", {entry['seconds_per_step']:.1f} s/step, about "
+            f"{_duration(entry['seconds_left'])} left")
+        return f"training: {saved} of {entry['steps']} steps{logged}{pace}"
     if state == "recorded" and "depth_error" in entry:
         more = (f", {entry['wall_seconds']:.0f} s" if "wall_seconds" in entry else "")
         return f"recorded: {entry['depth_error']:.3f} m{more}"
     if state == "waits":
         return "waits for O's learning rate" if "steps" in entry else "waits for the budget"
     return state
+
+
+def _duration(seconds: float) -> str:
+    minutes = round(seconds / 60)
+    return f"{minutes} min" if minutes < 90 else f"{seconds / 3600:.1f} h"
 
 
 def markdown(status: dict[str, Any]) -> str:
