@@ -139,7 +139,9 @@ def test_the_targets_say_met_or_not_and_the_claim_behind_each_with_its_verdict()
     comparisons = {"M vs A": {"ci95_half_width_fraction": 0.008},
                    "M vs A_s": {"ci95_half_width_fraction": 0.004}}
     figures = {"quadratic": {"far_bins": {"beyond_m": 50.0, "bins": 50,
-                                          "bins_lower_after": 42}},
+                                          "bins_lower_after": 42},
+                             "coefficients": {"backbone": {"a": -3.7e-4},
+                                              "refined": {"a": -4.2e-4}}},
                "surface": {"backbone": 0.0258, "refined": 0.0261, "planar_pixels": 100,
                            "per_image": analysis.paired_change(np.array([1.0, 1.1, 0.9]),
                                                                np.array([1.05, 1.14, 0.96]))}}
@@ -155,6 +157,8 @@ def test_the_targets_say_met_or_not_and_the_claim_behind_each_with_its_verdict()
     assert found["surface"]["met"] is False and found["surface"]["verdict"] == (
         "does not reproduce")
     assert found["precision"] == {"widest": 0.008, "target": 0.02, "met": True}
+    assert found["quadratic"]["verdict"].startswith("does not apply")  # a concave fit
+    assert paper_report._quadratic_verdict(2e-3, 1e-3) == "lower after DR (no interval)"
     assert paper_report.targets(backbone, {}, comparisons, figures) == {}
     text = "\n".join(paper_report._target_lines(found))
     assert "| Table 1: depth error | -0.200 m (-10.0 %" in text
@@ -372,7 +376,8 @@ def test_quick_mode_writes_the_json_with_exactly_the_issue_keys(quick):
     assert set(report) == {"sealed", "backbone", "arms", "comparisons", "shipping", "targets"}
     found = report.pop("targets")  # drjax's extension: the issue's targets, met or not
     assert {"depth_error", "epe", "d1_3px", "precision"} <= set(found)
-    assert all(isinstance(target["met"], bool) for target in found.values())
+    assert all(isinstance(target["met"], bool) for name, target in found.items()
+               if name != "quadratic")  # a claim of the paper's, not one of the issue's targets
     assert found["depth_error"]["verdict"] in paper_report.VERDICTS
     shipping = report.pop("shipping")  # drjax's extension: item 4's decision, on validation
     assert set(shipping) == {"comparison", "means", "ship", "m_seed", "validation"}

@@ -276,6 +276,13 @@ def targets(backbone_rows, arms: Mapping[str, Any], comparisons: Mapping[str, An
             # "most" is a share above 1/2: the claim holds where 1/2 - share is below 0.
             "verdict": verdict([0.5 - float(interval.high), 0.5 - float(interval.low)]),
             "target": FAR_BINS_TARGET, "met": bool(share >= FAR_BINS_TARGET)}
+    if quadratic is not None:
+        a = {k: quadratic["coefficients"][k]["a"] for k in ("backbone", "refined")}
+        if a["backbone"] is not None and a["refined"] is not None:
+            out["quadratic"] = {
+                "backbone": a["backbone"], "refined": a["refined"],
+                "claim": "Fig. 2: DR shrinks the quadratic component of the fitted polynomial",
+                "verdict": _quadratic_verdict(a["backbone"], a["refined"]), "met": None}
     surface = (figures or {}).get("surface")
     if surface is not None and surface.get("planar_pixels"):
         per_image = surface.get("per_image")
@@ -294,11 +301,19 @@ def targets(backbone_rows, arms: Mapping[str, Any], comparisons: Mapping[str, An
     return out
 
 
+def _quadratic_verdict(backbone: float, refined: float) -> str:
+    """The paper's Fig. 2 reading of the fitted a (median error = a z^2 + b z + c): one fit a
+    side, so there is no interval to give."""
+    if backbone <= 0:
+        return "does not apply: the backbone's fitted quadratic is not convex (no interval)"
+    return f"{'lower' if refined < backbone else 'not lower'} after DR (no interval)"
+
+
 def _target_lines(found: Mapping[str, Any]) -> list[str]:
     """The targets table: target, measured, the target's value, met, the claim, its verdict."""
     if not found:
         return []
-    met = {True: "met", False: "**not met**"}
+    met = {True: "met", False: "**not met**", None: ""}
 
     def row(name, measured, wanted, key, claim="", said=""):
         return f"| {name} | {measured} | {wanted} | {met[found[key]['met']]} | {claim} | {said} |"
@@ -328,6 +343,12 @@ def _target_lines(found: Mapping[str, Any]) -> list[str]:
             f"[{100 * far['ci95'][0]:.0f}, {100 * far['ci95'][1]:.0f}] %)",
             f"≥ {100 * FAR_BINS_TARGET:.0f} %", "far_bins",
             "DR lowers the far error in most bins", far["verdict"]))
+    if "quadratic" in found:
+        quadratic = found["quadratic"]
+        lines.append(row("Fig. 2: the fitted quadratic's z² coefficient a (first seed)",
+                         f"{quadratic['backbone']:.3e} → {quadratic['refined']:.3e} 1/m", "",
+                         "quadratic", "DR shrinks the quadratic component",
+                         quadratic["verdict"]))
     surface = found.get("surface")
     if surface is not None:
         per_image = surface["per_image"]
