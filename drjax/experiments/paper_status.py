@@ -45,10 +45,10 @@ def _logged_step(workdir: pathlib.Path) -> int | None:
     return None
 
 
-def _pace(run_dir: pathlib.Path, saved: list[int]) -> float | None:
-    """Seconds per step between the latest two checkpoints, when both were saved in the run's
-    open session (run.json's last session, not finished: across sessions the gap would count
-    the time between them); None otherwise."""
+def _pace(run_dir: pathlib.Path, saved: list[int]) -> tuple[float, float] | None:
+    """(seconds per step between the latest two checkpoints, the latest one's save time) when
+    both were saved in the run's open session (run.json's last session, not finished: across
+    sessions the gap would count the time between them); None otherwise."""
     try:
         sessions = json.loads((run_dir / "run.json").read_text()).get("sessions", [])
     except (OSError, ValueError):
@@ -56,10 +56,13 @@ def _pace(run_dir: pathlib.Path, saved: list[int]) -> float | None:
     if len(saved) < 2 or not sessions or sessions[-1].get("seconds") is not None:
         return None
     folder = run_dir / "train" / "checkpoints"
-    before, last = ((folder / str(step)).stat().st_mtime for step in saved[-2:])
+    try:
+        before, last = ((folder / str(step)).stat().st_mtime for step in saved[-2:])
+    except OSError:
+        return None  # the training removed the older one since the folder was listed
     if before < float(sessions[-1]["started"]) or last <= before:
         return None
-    return (last - before) / (saved[-1] - saved[-2])
+    return (last - before) / (saved[-1] - saved[-2]), last
 
 
 def _run_state(run_dir: pathlib.Path, steps: int, now: float | None = None) -> dict[str, Any]:
@@ -77,10 +80,10 @@ def _run_state(run_dir: pathlib.Path, steps: int, now: float | None = None) -> d
                  "logged": _logged_step(run_dir / "train"), "steps": steps}
         pace = _pace(run_dir, saved)
         if pace is not None:
-            since = (time.time() if now is None else now) - (
-                run_dir / "train" / "checkpoints" / str(saved[-1])).stat().st_mtime
-            entry.update(seconds_per_step=pace,
-                         seconds_left=max(0.0, (steps - saved[-1]) * pace - since))
+            per_step, saved_at = pace
+            since = (time.time() if now is None else now) - saved_at
+            entry.update(seconds_per_step=per_step,
+                         seconds_left=max(0.0, (steps - saved[-1]) * per_step - since))
         return entry
     return {"state": "not started", "steps": steps}
 
