@@ -13,7 +13,15 @@ from _tiny_backbone import write_tiny_weights
 
 from drjax import cli, evaluate
 from drjax.errors import ConfigError, InputError
-from drjax.experiments import _common, analysis, paper, paper_args, paper_records, paper_report
+from drjax.experiments import (
+    _common,
+    analysis,
+    paper,
+    paper_args,
+    paper_more,
+    paper_records,
+    paper_report,
+)
 from drjax.models import build_model
 
 
@@ -382,6 +390,8 @@ def test_quick_mode_writes_the_json_with_exactly_the_issue_keys(quick):
     shipping = report.pop("shipping")  # drjax's extension: item 4's decision, on validation
     assert set(shipping) == {"comparison", "means", "ship", "m_seed", "validation"}
     assert isinstance(shipping.pop("ship"), bool) and shipping["m_seed"] == 0
+    more = report["sealed"].pop("more")  # drjax's extension: the more sealed pairs' use
+    assert more == {"seed": 1001, "pairs": paper.QUICK.more_pairs, "comparisons": ["M vs O"]}
     assert report["sealed"] == {"seeds": [1000], "pairs": paper.QUICK.sealed_pairs}
     assert set(report["arms"]) == set(paper.ARMS)
     for arm in report["arms"].values():
@@ -391,9 +401,14 @@ def test_quick_mode_writes_the_json_with_exactly_the_issue_keys(quick):
         assert all(set(m) == {"mean", "se"} for m in arm["metrics"].values())
     assert set(report["backbone"]) == {"metrics"}
     assert set(report["comparisons"]) == {"M vs A", "M vs A_s", "M vs O", "O+M vs O"}
+    on_more = report["comparisons"]["M vs O"]
+    alone = on_more.pop("sealed_only")  # M vs O on the sealed set and the more pairs together
+    assert on_more["pairs"] == paper.QUICK.sealed_pairs + paper.QUICK.more_pairs
+    assert alone["pairs"] == paper.QUICK.sealed_pairs and on_more["sealed_seeds"] == [1000, 1001]
     for comparison in report["comparisons"].values():
         assert set(comparison) == {"metric", "difference", "se", "ci95", "verdict",
-                                   "ci95_half_width_fraction", "precise", "dof"}
+                                   "ci95_half_width_fraction", "precise", "dof", "pairs",
+                                   "sealed_seeds"}
         assert comparison["verdict"] in paper_report.VERDICTS
         assert isinstance(comparison.pop("precise"), bool)
         low, high = comparison["ci95"]
@@ -498,6 +513,67 @@ def test_a_fresh_out_with_the_same_records_skips_every_recorded_run(quick, recor
     assert report == recorded["report"] and "not_run_yet" not in report
     assert not (out / "runs" / "M").exists() and not (out / "data").exists()
     assert "Fig. 2" in (out / "PAPER.md").read_text()
+
+
+@pytest.mark.slow
+def test_m_and_o_are_recorded_on_the_more_sealed_pairs_and_a_remade_run_is_checked(
+        quick, recorded, tmp_path):
+    import shutil
+
+    records = tmp_path / "records"
+    shutil.copytree(recorded["records"], records)
+    key = {"seed": 1001, "pairs": paper.QUICK.more_pairs, "max_depth": 100.0}
+    for arm, scored in (("M", True), ("O", True), ("A", False), ("O_plus_M", False)):
+        for seed in (0, 1):
+            rows = paper_more.recorded_rows(records / arm / f"seed{seed}", key)
+            assert (rows is not None and len(rows) == paper.QUICK.more_pairs) is scored, arm
+    assert len(paper_more.recorded_rows(records / "backbone", key)) == paper.QUICK.more_pairs
+    # M:1's weights gone (a new session keeps only the records), its more pairs not scored:
+    # --runs M:1 trains it again from its recipe and checks it against its record.
+    (records / "M" / "seed1" / paper_more.MORE_FILE).unlink()
+    out = tmp_path / "out"
+    assert cli.main(fresh(quick, records, out, "--runs", "M:1")) == 0
+    assert (out / "runs" / "M" / "seed1" / "train").is_dir() and not (out / "runs" / "A").exists()
+    written = json.loads((records / "M" / "seed1" / paper_more.MORE_FILE).read_text())
+    assert written["remade"]["images"] == paper.QUICK.sealed_pairs
+    assert written["remade"]["max_abs_difference"] < 1e-3  # the same recipe, the same seeds
+    report = json.loads((out / "paper_comparisons.json").read_text())
+    again, before = (r["comparisons"]["M vs O"] for r in (report, recorded["report"]))
+    assert again["pairs"] == before["pairs"] == paper.QUICK.sealed_pairs + paper.QUICK.more_pairs
+    assert again["difference"] == pytest.approx(before["difference"], abs=1e-4)
+
+
+def test_a_comparison_on_more_sealed_pairs_merges_both_sets_or_says_not_scored():
+    backbone = rows([2.0] * 4)
+    arms = {arm: {"rows": [rows(values)], "training_seeds": [0], "steps": 1,
+                  "wall_seconds": 1.0}
+            for arm, values in (("M", [1.0, 2.0, 1.0, 2.0]), ("O", [1.5, 1.5, 1.5, 1.5]))}
+    more = {"seed": 1001, "pairs": 4, "backbone_rows": rows([4.0] * 4),
+            "arms": {"M": [rows([1.0, 1.0, 1.0, 1.0])], "O": [rows([2.0, 2.0, 2.0, 2.0])]}}
+    report = paper_report.comparisons_json(sealed={"seeds": [1000], "pairs": 4},
+                                           backbone_rows=backbone, arms=arms, more=more)
+    both = report["comparisons"]["M vs O"]
+    # Same ids in both sets, told apart: 8 images, differences -.5 +.5 -.5 +.5 then -1 x 4.
+    assert both["pairs"] == 8 and both["sealed_seeds"] == [1000, 1001]
+    assert both["difference"] == pytest.approx(-0.5)
+    assert both["sealed_only"]["difference"] == pytest.approx(0.0)
+    assert both["sealed_only"]["pairs"] == 4
+    # The precision's reference is the backbone on the same 8 images: 3 m, not 2.
+    half = 0.5 * (both["ci95"][1] - both["ci95"][0])
+    assert both["ci95_half_width_fraction"] == pytest.approx(half / 3.0)
+    assert report["sealed"]["more"] == {"seed": 1001, "pairs": 4, "comparisons": ["M vs O"]}
+    text = paper_report.markdown(report, {"command": "c", "machine": "m", "quick": False,
+                                          "budget": None, "learning_rate": None,
+                                          "seeds": {"training": 110, "validation": [100]},
+                                          "backbone_weights": "0", "ship": None})
+    assert "| M vs O: " in text and "(8 pairs)" in text and "On the 4 alone: +0.000 m" in text
+    # O not scored on them yet: the sealed set alone, said so.
+    more["arms"]["O"] = [None]
+    report = paper_report.comparisons_json(sealed={"seeds": [1000], "pairs": 4},
+                                           backbone_rows=backbone, arms=arms, more=more)
+    alone = report["comparisons"]["M vs O"]
+    assert alone["pairs"] == 4 and alone["more_pairs"] == "not scored yet"
+    assert alone["difference"] == pytest.approx(0.0) and "sealed_only" not in alone
 
 
 @pytest.mark.slow

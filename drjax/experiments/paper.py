@@ -13,9 +13,10 @@ learned backbone (its weights hash recorded):
 - O+M: M trained on O's disparities.
 Every arm trains on the same scenes (seeds.PAPER_TRAINING_SEEDS) for the same steps and batch,
 from the same initialisation per training seed, and is scored on the sealed scenes
-(seeds.SEALED_TEST_SEEDS). The step budget is a number, or "auto": M trained once with
-checkpoints and scored on validation scenes, the budget the first step where the last quarter of
-the steps gained less than 1 % (drjax.experiments.paper_report.choose_budget).
+(seeds.SEALED_TEST_SEEDS; the arms of the comparisons 600 pairs cannot measure precisely also
+on more sealed scenes, drjax.experiments.paper_more). The step budget is a number, or "auto": M
+trained once with checkpoints and scored on validation scenes, the budget the first step where
+the last quarter of the steps gained less than 1 % (drjax.experiments.paper_report.choose_budget).
 
 Layout under OUT: data/<name> (prepared data sets), runs/<arm>/seed<k>/ (recipe.json, run.json,
 train/ the workdir, sealed.json its per-image scores), budget/ (the curve), paper/ (figures),
@@ -95,10 +96,12 @@ class Sizes:
     overrides: tuple[str, ...] = ()
     learning_rates: tuple[float, ...] = ONE_STEP_LEARNING_RATES
     sweep_fraction: int = SWEEP_FRACTION
+    more_pairs: int = 0  # of seeds.SEALED_MORE_SEED (drjax.experiments.paper_more)
 
 
 FULL = Sizes(192, 384, train_pairs=1200, validation_pairs=200, sealed_pairs=seeds.SEALED_PAIRS,
-             crosscal_pairs=200, max_budget=8000, curve_points=16)
+             crosscal_pairs=200, max_budget=8000, curve_points=16,
+             more_pairs=seeds.SEALED_MORE_PAIRS)
 # Seconds of CPU: a tiny U-Net on a handful of small scenes (a smoke run, never results). One
 # learning rate for O, trained at the whole budget so that it is O:0 too: each candidate
 # compiles its own fine-tuning step, the run's largest cost.
@@ -106,7 +109,7 @@ QUICK = Sizes(64, 128, train_pairs=8, validation_pairs=3, sealed_pairs=4, crossc
               max_budget=8, curve_points=4, overrides=(
                   "data.crop_size=(32, 64)", "model.features=(8, 16)", "train.batch_size=4",
                   "train.warmup_steps=2", "train.log_every=2"), learning_rates=(1e-4,),
-              sweep_fraction=1)
+              sweep_fraction=1, more_pairs=3)
 
 
 def config_hash(config) -> str:
@@ -170,6 +173,11 @@ class Paper:
     def sealed(self, checkpoint: str | None = None, tag: str = "") -> str:
         return self.data(f"sealed{tag}", seed=seeds.SEALED_TEST_SEEDS[0],
                          pairs=self.sizes.sealed_pairs, checkpoint=checkpoint)
+
+    def sealed_more(self, checkpoint: str | None = None, tag: str = "") -> str:
+        """OUT/data/sealed-more<tag>: the more sealed pairs (drjax.experiments.paper_more)."""
+        return self.data(f"sealed-more{tag}", seed=seeds.SEALED_MORE_SEED,
+                         pairs=self.sizes.more_pairs, checkpoint=checkpoint)
 
     def training_data(self, checkpoint: str | None = None, tag: str = "") -> str:
         return self.data(f"train{tag}", seed=seeds.PAPER_TRAINING_SEEDS[0],
@@ -253,6 +261,10 @@ class Paper:
 
     def sealed_key(self) -> dict[str, Any]:
         return {"seed": seeds.SEALED_TEST_SEEDS[0], "pairs": self.sizes.sealed_pairs,
+                "max_depth": float(self.max_depth)}
+
+    def more_key(self) -> dict[str, Any]:
+        return {"seed": seeds.SEALED_MORE_SEED, "pairs": self.sizes.more_pairs,
                 "max_depth": float(self.max_depth)}
 
     def arm_recipe(self, arm: str, seed: int, steps: int) -> dict[str, Any] | None:
@@ -537,12 +549,12 @@ def backbone_scores(data_dir, max_depth: float, progress: bool = True, on_image=
 
 
 def sealed_scores(run_dir: pathlib.Path, data_dir: str, *, workdir=None, max_depth: float,
-                  progress: bool = True) -> list[dict[str, Any]]:
-    """Per-image rows of a run on the sealed set (cached in run_dir/sealed.json): the refiner in
+                  progress: bool = True, name: str = "sealed.json") -> list[dict[str, Any]]:
+    """Per-image rows of a run on the sealed set (cached in run_dir/<name>): the refiner in
     `workdir`, or with workdir None the data set's backbone alone."""
     from drjax.data import pipeline
 
-    path = pathlib.Path(run_dir) / "sealed.json"
+    path = pathlib.Path(run_dir) / name
     info = pipeline.dataset_info(data_dir)
     key = {"weights": info.get("backbone_weights"), "pairs": info.get("num_examples"),
            "seed": info.get("seed"), "max_depth": float(max_depth)}
@@ -601,20 +613,26 @@ def collect_run(paper: Paper, arm: str, seed: int, steps: int) -> dict[str, Any]
 def run_arms(paper: Paper, steps: int) -> tuple[dict[str, Any], dict[str, Any] | None,
                                                 dict[str, list[int]], dict[str, Any]]:
     """Every (arm, seed) of the grid from its record, OUT or training (the selected ones):
-    ({arm: {"rows", "training_seeds", "steps", "wall_seconds", "workdirs"}} of the arms with
-    at least one finished seed, O's rate choice, {arm: seeds not run yet}, {(arm, seed): run})."""
+    ({arm: {"rows", "more_rows", "training_seeds", "steps", "wall_seconds", "workdirs"}} of
+    the arms with at least one finished seed ("more_rows": per seed, its rows on the more
+    sealed pairs or None; drjax.experiments.paper_more), O's rate choice, {arm: seeds not run
+    yet}, {(arm, seed): run})."""
+    from drjax.experiments import paper_more
+
     arms, missing, found = {}, {}, {}
     for arm, seed in paper.grid():  # O:k before O+M:k, which trains on its weights
         result = collect_run(paper, arm, seed, steps)
         if result is None:
             missing.setdefault(arm, []).append(seed)
         else:
+            result["more_rows"] = paper_more.run_rows(paper, arm, seed, steps, result)
             found[(arm, seed)] = result
     for arm in ARMS:
         done = [seed for a, seed in found if a == arm]
         if done:
             runs = [found[(arm, seed)] for seed in done]
-            arms[arm] = {"rows": [r["rows"] for r in runs], "training_seeds": done,
+            arms[arm] = {"rows": [r["rows"] for r in runs],
+                         "more_rows": [r["more_rows"] for r in runs], "training_seeds": done,
                          "steps": steps,
                          "wall_seconds": sum(r["wall_seconds"] for r in runs) / len(runs),
                          "workdirs": [str(r["workdir"]) if r["workdir"] else None
@@ -655,9 +673,16 @@ def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:
     else:
         figures = recorded_figures(paper, steps) if first is not None else {}
     ship = ship_check(paper, steps, found)
+    more = None
+    if paper.sizes.more_pairs > 0:
+        from drjax.experiments import paper_more
+
+        more = {"seed": seeds.SEALED_MORE_SEED, "pairs": paper.sizes.more_pairs,
+                "backbone_rows": paper_more.backbone_rows(paper),
+                "arms": {name: arm["more_rows"] for name, arm in arms.items()}}
     report = paper_report.comparisons_json(
         sealed={"seeds": seeds.SEALED_TEST_SEEDS, "pairs": paper.sizes.sealed_pairs},
-        backbone_rows=backbone_rows, arms=arms, missing=missing)
+        backbone_rows=backbone_rows, arms=arms, missing=missing, more=more)
     machines = sorted({r["machine"] or hardware() for r in found.values()} or {hardware()})
     details = {"command": paper.command, "machine": "; ".join(machines),
                "quick": paper.quick,

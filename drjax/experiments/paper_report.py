@@ -34,6 +34,10 @@ COMPARISONS = (
      "fine-tuned on depth)"),
     ("O+M vs O", "O+M", "O", "Table 3: DR still helps a backbone fine-tuned on depth"),
 )
+# Measured on the sealed set and more pairs of seeds.SEALED_MORE_SEED together
+# (drjax.experiments.paper_more): at the per-image spread of two very different models, +-2 %
+# needs thousands of images, whatever the training seeds (docs/PAPER_RUNS.md, "O+M seed 0").
+MORE_PAIRS_COMPARISONS = ("M vs O",)
 QUARTER_GAIN = 0.01
 # The issue's precision: a comparison's 95 % interval no wider than +-2 % of the backbone's
 # depth error (the paper's Table 4 gaps are 1.9-5.8 points), else add seeds or sealed pairs.
@@ -146,7 +150,7 @@ def compare(x_rows, y_rows, *, metric: str = "depth_error", x_seeds: Sequence[in
     half = float(scipy.stats.t.ppf(0.975, dof)) * se
     ci95 = [difference - half, difference + half]
     return {"metric": metric, "difference": difference, "se": se, "ci95": ci95,
-            "verdict": verdict(ci95), "dof": dof}
+            "verdict": verdict(ci95), "dof": dof, "pairs": len(ids)}
 
 
 def degrees_of_freedom(se_a: float, dof_a: int, se_b: float, dof_b: int) -> float:
@@ -193,13 +197,25 @@ def backbone_metrics(rows) -> dict[str, dict[str, float]]:
 NOT_RUN = "not run yet"
 
 
+def with_more(rows, more_rows, seed: int) -> list[dict[str, Any]]:
+    """A run's sealed rows and its rows on the more sealed pairs of `seed`, their ids told
+    apart ("<seed>/<id>")."""
+    return [*rows, *({**row, "id": f"{seed}/{row['id']}"} for row in more_rows)]
+
+
 def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[str, Any],
-                     missing: Mapping[str, Sequence[int]] | None = None) -> dict[str, Any]:
+                     missing: Mapping[str, Sequence[int]] | None = None,
+                     more: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """paper_comparisons.json. arms: name -> {"rows": per-seed rows, "training_seeds",
     "steps", "wall_seconds"} (the arms with at least one finished training seed); missing:
     arm -> its training seeds not run yet, kept as "not_run_yet" when there are any (a
     comparison of an arm without any seed is left out of "comparisons" and named there; one
-    of an arm short of seeds carries "provisional": arm -> {"training_seeds", "of"})."""
+    of an arm short of seeds carries "provisional": arm -> {"training_seeds", "of"}).
+    more: the more sealed pairs, {"seed", "pairs", "backbone_rows", "arms": name -> per-seed
+    rows (None where a seed is not scored on them)}: a comparison of MORE_PAIRS_COMPARISONS
+    whose arms and backbone are all scored on them is measured on both sets ("pairs",
+    "sealed_seeds"; the sealed set alone under "sealed_only"), else on the sealed set with
+    "more_pairs": "not scored yet"."""
     out_arms = {name: {"training_seeds": list(arm["training_seeds"]), "steps": int(arm["steps"]),
                        "wall_seconds": float(arm["wall_seconds"]),
                        "metrics": arm_metrics(arm["rows"])} for name, arm in arms.items()}
@@ -213,6 +229,10 @@ def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[
         if name not in comparisons:
             continue
         comparisons[name].update(precision(comparisons[name], base["depth_error"]["mean"]))
+        comparisons[name]["sealed_seeds"] = [int(s) for s in sealed["seeds"]]
+        if name in MORE_PAIRS_COMPARISONS and more:
+            comparisons[name] = _on_more_pairs(comparisons[name], backbone_rows, arms, x, y,
+                                               more)
         short = [arm for arm in (x, y) if arm in missing]
         if short:
             # An arm short of seeds leaves the seeds' share out of the interval (compare pairs
@@ -224,11 +244,39 @@ def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[
     report = {"sealed": {"seeds": list(sealed["seeds"]), "pairs": int(sealed["pairs"])},
               "backbone": {"metrics": base},
               "arms": out_arms, "comparisons": comparisons}
+    if more:
+        report["sealed"]["more"] = {"seed": int(more["seed"]), "pairs": int(more["pairs"]),
+                                    "comparisons": [n for n in MORE_PAIRS_COMPARISONS
+                                                    if n in comparisons]}
     if missing:
         report["not_run_yet"] = {
             "runs": missing,
             "comparisons": [name for name, x, y, _ in COMPARISONS if name not in comparisons]}
     return report
+
+
+def _on_more_pairs(on_sealed: dict[str, Any], backbone_rows, arms: Mapping[str, Any], x: str,
+                   y: str, more: Mapping[str, Any]) -> dict[str, Any]:
+    """comparisons_json's comparison of X and Y on the sealed and the more sealed pairs
+    together, or `on_sealed` marked "more_pairs": "not scored yet"."""
+    seed, by_arm = int(more["seed"]), more.get("arms", {})
+    scored = [by_arm.get(arm) for arm in (x, y)]
+    if more.get("backbone_rows") is None or any(
+            found is None or len(found) != len(arms[arm]["rows"]) or None in found
+            for arm, found in zip((x, y), scored, strict=True)):
+        return {**on_sealed, "more_pairs": "not scored yet"}
+    merged = [[with_more(rows, extra, seed) for rows, extra in
+               zip(arms[arm]["rows"], found, strict=True)]
+              for arm, found in zip((x, y), scored, strict=True)]
+    result = compare(*merged, x_seeds=arms[x]["training_seeds"],
+                     y_seeds=arms[y]["training_seeds"])
+    reference = backbone_metrics(with_more(backbone_rows, more["backbone_rows"], seed))
+    result.update(precision(result, reference["depth_error"]["mean"]))
+    result["sealed_seeds"] = [*on_sealed["sealed_seeds"], seed]
+    result["sealed_only"] = {k: v for k, v in on_sealed.items() if k != "provisional"}
+    if "provisional" in on_sealed:
+        result["provisional"] = on_sealed["provisional"]
+    return result
 
 
 def targets(backbone_rows, arms: Mapping[str, Any], comparisons: Mapping[str, Any],
@@ -432,8 +480,10 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
         short = "; ".join(f"{arm} has {n['training_seeds']} of {n['of']} training seeds"
                           for arm, n in c.get("provisional", {}).items())
         said = c["verdict"] if not short else f"{c['verdict']} (provisional: {short})"
-        lines.append(f"| {name}: {claims[name]} | {c['difference']:+.3f} ± {c['se']:.3f} | "
+        pairs = f" ({c['pairs']} pairs)" if "sealed_only" in c else ""
+        lines.append(f"| {name}: {claims[name]}{pairs} | {c['difference']:+.3f} ± {c['se']:.3f} | "
                      f"[{c['ci95'][0]:+.3f}, {c['ci95'][1]:+.3f}] | {shown} | {said} |")
+    lines += _more_lines(report)
     if any("provisional" in c for c in report["comparisons"].values()):
         lines += ["", "A provisional verdict may still move when the grid is finished: the "
                   "seeds' share of an interval pairs seed k of one arm with seed k of the other, "
@@ -454,6 +504,27 @@ def markdown(report: Mapping[str, Any], details: Mapping[str, Any]) -> str:
     lines += _ship_lines(details.get("ship"))
     lines += _figure_lines(details)
     return "\n".join(lines) + "\n"
+
+
+def _more_lines(report: Mapping[str, Any]) -> list[str]:
+    more = report["sealed"].get("more")
+    if not more:
+        return []
+    lines = []
+    for name in more["comparisons"]:
+        c = report["comparisons"][name]
+        if "sealed_only" in c:
+            alone = c["sealed_only"]
+            lines.append(
+                f"{name} is measured on the sealed pairs and {more['pairs']} more of seed "
+                f"{more['seed']} ({c['pairs']} in all): its per-image differences spread too "
+                f"widely for {alone['pairs']} (docs/PAPER_RUNS.md). On the {alone['pairs']} "
+                f"alone: {alone['difference']:+.3f} m, 95 % [{alone['ci95'][0]:+.3f}, "
+                f"{alone['ci95'][1]:+.3f}], {alone['verdict']}.")
+        elif c.get("more_pairs"):
+            lines.append(f"{name}'s {more['pairs']} more sealed pairs of seed {more['seed']} are "
+                         f"{c['more_pairs']}: it is measured on the sealed set alone so far.")
+    return ["", *lines] if lines else []
 
 
 def _budget_lines(curve) -> list[str]:

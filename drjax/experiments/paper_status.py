@@ -3,7 +3,8 @@
 Read from the records and OUT only, so it runs beside a training of the grid (it takes no lock,
 trains nothing, prepares no data, opens no checkpoint): for the budget, each of O's
 learning-rate candidates and each (arm, training seed), one of
-- "recorded": its record is in RECORDS (the committed result; with its sealed depth error);
+- "recorded": its record is in RECORDS (the committed result; with its sealed depth error, and
+  for the arms of drjax.experiments.paper_more whether its more sealed pairs are scored);
 - "finished": trained and scored under OUT, recorded by the next run of the command;
 - "trained": every step checkpointed under OUT, not scored yet;
 - "training": started under OUT (the same command resumes from its latest checkpoint), with
@@ -19,6 +20,7 @@ import pathlib
 import time
 from typing import Any
 
+from drjax.experiments import paper_more
 from drjax.experiments.paper_records import read_record
 
 
@@ -137,9 +139,13 @@ def _arm_status(paper, arm: str, seed: int, steps: int) -> dict[str, Any]:
     if record_dir is not None:
         record = read_record(record_dir, {**recipe, "sealed": paper.sealed_key()})
         if record is not None and "rows" in record:
-            return {"state": "recorded", "steps": steps,
-                    "depth_error": _sealed_depth_error(record["rows"]),
-                    "wall_seconds": float(record["run"]["wall_seconds"])}
+            entry = {"state": "recorded", "steps": steps,
+                     "depth_error": _sealed_depth_error(record["rows"]),
+                     "wall_seconds": float(record["run"]["wall_seconds"])}
+            if arm in paper_more.more_arms() and paper.sizes.more_pairs > 0:
+                scored = paper_more.recorded_rows(record_dir, paper.more_key())
+                entry["more_pairs"] = "scored" if scored is not None else "not scored yet"
+            return entry
     return _run_state(paper.run_dir(paper.arm_run_name(arm, recipe), seed), steps)
 
 
@@ -155,6 +161,8 @@ def _describe(entry: dict[str, Any]) -> str:
         return f"training: {saved} of {entry['steps']} steps{logged}{pace}"
     if state == "recorded" and "depth_error" in entry:
         more = (f", {entry['wall_seconds']:.0f} s" if "wall_seconds" in entry else "")
+        if "more_pairs" in entry:
+            more += f"; more sealed pairs {entry['more_pairs']}"
         return f"recorded: {entry['depth_error']:.3f} m{more}"
     if state == "waits":
         return "waits for O's learning rate" if "steps" in entry else "waits for the budget"
