@@ -27,6 +27,7 @@ from drjax import evaluate
 from drjax.experiments import _common
 from drjax.experiments.paper_records import compact_rows, expand_rows, portable
 from drjax.experiments.paper_report import COMPARISONS, MORE_PAIRS_COMPARISONS
+from drjax.experiments.paper_scores import sealed_scores
 
 MORE_FILE = "sealed_more.json"
 
@@ -68,8 +69,6 @@ def remade_check(recorded, again) -> dict[str, Any]:
 
 def backbone_rows(paper) -> list | None:
     """The backbone alone on the more sealed pairs (None when the sizes have none)."""
-    from drjax.experiments.paper import sealed_scores
-
     if paper.sizes.more_pairs <= 0:
         return None
     key = paper.more_key()
@@ -130,7 +129,5 @@ def _weights(paper, arm: str, seed: int, steps: int) -> tuple[pathlib.Path, str]
 
 
 def _score(paper, workdir: pathlib.Path, arm: str, data: str, name: str) -> list:
-    from drjax.experiments.paper import sealed_scores
-
     return sealed_scores(workdir.parent, data, workdir=None if arm == "O" else workdir,
                          max_depth=paper.max_depth, progress=paper.progress, name=name)
