@@ -534,7 +534,9 @@ def test_m_and_o_are_recorded_on_the_more_sealed_pairs_and_a_remade_run_is_check
     out = tmp_path / "out"
     assert cli.main(fresh(quick, records, out, "--runs", "M:1")) == 0
     assert (out / "runs" / "M" / "seed1" / "train").is_dir() and not (out / "runs" / "A").exists()
-    written = json.loads((records / "M" / "seed1" / paper_more.MORE_FILE).read_text())
+    text = (records / "M" / "seed1" / paper_more.MORE_FILE).read_text()
+    assert len(text.splitlines()) < 20  # one line per column, as sealed.json
+    written = json.loads(text)
     assert written["remade"]["images"] == paper.QUICK.sealed_pairs
     assert written["remade"]["max_abs_difference"] < 1e-3  # the same recipe, the same seeds
     report = json.loads((out / "paper_comparisons.json").read_text())

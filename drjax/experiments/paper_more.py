@@ -25,7 +25,7 @@ from typing import Any
 
 from drjax import evaluate
 from drjax.experiments import _common
-from drjax.experiments.paper_records import compact_rows, expand_rows, portable
+from drjax.experiments.paper_records import columns_json, compact_rows, expand_rows
 from drjax.experiments.paper_report import COMPARISONS, MORE_PAIRS_COMPARISONS
 from drjax.experiments.paper_scores import sealed_scores
 
@@ -49,10 +49,11 @@ def recorded_rows(folder: pathlib.Path | None, key: dict[str, Any]) -> list | No
 
 
 def write_rows(folder: pathlib.Path, key: dict[str, Any], rows, remade=None) -> None:
-    content = {"key": key, "table": compact_rows(rows)}
-    if remade is not None:
-        content["remade"] = remade
-    evaluate.write_json(pathlib.Path(folder) / MORE_FILE, portable(content))
+    """folder/MORE_FILE in sealed.json's layout, one line per column (3400 images: about
+    450 KB), with "remade" after the table when given."""
+    more = {} if remade is None else {"remade": remade}
+    evaluate.write_text_atomic(pathlib.Path(folder) / MORE_FILE,
+                               columns_json(key, compact_rows(rows), **more))
 
 
 def remade_check(recorded, again) -> dict[str, Any]:

@@ -70,13 +70,15 @@ def expand_rows(table: dict[str, Any]) -> list[dict[str, Any]]:
             for i, image in enumerate(table["ids"])]
 
 
-def _columns_json(key: dict[str, Any], table: dict[str, Any]) -> str:
-    """sealed.json, one line per column (600 images: about 80 KB, diffs stay readable)."""
+def columns_json(key: dict[str, Any], table: dict[str, Any], **more: Any) -> str:
+    """sealed.json, one line per column (600 images: about 80 KB, diffs stay readable); `more`:
+    small entries after the table, one line each."""
     lines = [f'  "{name}": {json.dumps(values, separators=(",", ":"))}'
              for name, values in table["columns"].items()]
+    after = "".join(f',\n "{name}": {json.dumps(value)}' for name, value in more.items())
     return ('{"key": ' + json.dumps(key) + ',\n "table": {"ids": '
             + json.dumps(table["ids"], separators=(",", ":")) + ',\n "columns": {\n'
-            + ",\n".join(lines) + "}}}\n")
+            + ",\n".join(lines) + "}}" + after + "}\n")
 
 
 def recipe_hash(recipe: dict[str, Any]) -> str:
@@ -113,7 +115,7 @@ def write_record(folder: pathlib.Path, *, recipe: dict[str, Any], run_dir: pathl
         evaluate.write_json(folder / name, portable(content))
     if rows is not None:
         evaluate.write_text_atomic(folder / "sealed.json",
-                                   _columns_json(paper.sealed_key(), compact_rows(rows)))
+                                   columns_json(paper.sealed_key(), compact_rows(rows)))
     evaluate.write_json(folder / "recipe.json", recipe)
     source = {}
     if run_dir is not None and (pathlib.Path(run_dir) / "run.json").is_file():
