@@ -50,7 +50,7 @@ from typing import Any
 
 from drjax import evaluate
 from drjax.errors import ConfigError, InputError
-from drjax.experiments import _common, seeds
+from drjax.experiments import _common, paper_more, seeds
 from drjax.experiments.paper_args import ARMS, DEFAULT_TRAINING_SEEDS, parse_training_seeds
 from drjax.experiments.paper_arm_m import m_figures, recorded_figures, ship_check
 from drjax.experiments.paper_records import (
@@ -410,6 +410,14 @@ class Paper:
         return self.train(run_dir, config, self.recipe(config, arm=arm, seed=seed, **extra)), \
             sealed
 
+    def trained_run(self, arm: str, seed: int, steps: int) -> tuple[pathlib.Path, str]:
+        """(workdir, its sealed data set) of any arm's run, trained unless finished in OUT (O's
+        sealed data set is the sealed scenes through its own fine-tuned weights)."""
+        if arm == "O":
+            workdir = self.one_step(seed, steps)
+            return workdir, self.sealed(str(workdir), tag=f"-O-seed{seed}")
+        return self.refiner_arm(arm, seed, steps)
+
     def one_step_config(self, seed: int, steps: int, learning_rate: float,
                         data_dir: str | None = None):
         from drjax.experiments import embedded, onestep
@@ -559,12 +567,8 @@ def collect_run(paper: Paper, arm: str, seed: int, steps: int) -> dict[str, Any]
         if recipe is None or not (folder / "sealed.json").is_file() or recipe_difference(
                 json.loads((folder / "recipe.json").read_text()), recipe):
             return None
-    if arm == "O":
-        workdir = paper.one_step(seed, steps)
-        data, refiner = paper.sealed(str(workdir), tag=f"-O-seed{seed}"), None
-    else:
-        workdir, data = paper.refiner_arm(arm, seed, steps)
-        refiner = workdir
+    workdir, data = paper.trained_run(arm, seed, steps)
+    refiner = None if arm == "O" else workdir
     rows = sealed_scores(workdir.parent, data, workdir=refiner, max_depth=paper.max_depth,
                          progress=paper.progress)
     if record_dir is not None:
@@ -583,8 +587,6 @@ def run_arms(paper: Paper, steps: int) -> tuple[dict[str, Any], dict[str, Any] |
     the arms with at least one finished seed ("more_rows": per seed, its rows on the more
     sealed pairs or None; drjax.experiments.paper_more), O's rate choice, {arm: seeds not run
     yet}, {(arm, seed): run})."""
-    from drjax.experiments import paper_more
-
     arms, missing, found = {}, {}, {}
     for arm, seed in paper.grid():  # O:k before O+M:k, which trains on its weights
         result = collect_run(paper, arm, seed, steps)
@@ -641,8 +643,6 @@ def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:
     ship = ship_check(paper, steps, found)
     more = None
     if paper.sizes.more_pairs > 0:
-        from drjax.experiments import paper_more
-
         more = {"seed": seeds.SEALED_MORE_SEED, "pairs": paper.sizes.more_pairs,
                 "backbone_rows": paper_more.backbone_rows(paper),
                 "arms": {name: arm["more_rows"] for name, arm in arms.items()}}

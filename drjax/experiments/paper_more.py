@@ -102,7 +102,7 @@ def run_rows(paper, arm: str, seed: int, steps: int, found: dict[str, Any]) -> l
         in_out = _common.finished(trained, steps) is not None
         if (arm, seed) not in paper.selected() and not in_out:
             return None
-        workdir, sealed = _weights(paper, arm, seed, steps)
+        workdir, sealed = paper.trained_run(arm, seed, steps)
         if not in_out:
             again = _score(paper, workdir, arm, sealed, "sealed.json")
             remade = remade_check(found["rows"], again)
@@ -119,14 +119,6 @@ def run_rows(paper, arm: str, seed: int, steps: int, found: dict[str, Any]) -> l
         write_rows(folder, key, rows, remade)
         rows = recorded_rows(folder, key)
     return rows
-
-
-def _weights(paper, arm: str, seed: int, steps: int) -> tuple[pathlib.Path, str]:
-    """(workdir, its sealed data set) of (arm, seed), trained unless finished in OUT."""
-    if arm == "O":
-        workdir = paper.one_step(seed, steps)
-        return workdir, paper.sealed(str(workdir), tag=f"-O-seed{seed}")
-    return paper.refiner_arm(arm, seed, steps)
 
 
 def _score(paper, workdir: pathlib.Path, arm: str, data: str, name: str) -> list:
