@@ -391,7 +391,8 @@ def test_quick_mode_writes_the_json_with_exactly_the_issue_keys(quick):
     assert set(shipping) == {"comparison", "means", "ship", "m_seed", "validation"}
     assert isinstance(shipping.pop("ship"), bool) and shipping["m_seed"] == 0
     more = report["sealed"].pop("more")  # drjax's extension: the more sealed pairs' use
-    assert more == {"seed": 1001, "pairs": paper.QUICK.more_pairs, "comparisons": ["M vs O"]}
+    assert more == {"sets": [{"seed": 1001, "pairs": 3}, {"seed": 1002, "pairs": 2}],
+                    "pairs": sum(paper.QUICK.more_pairs), "comparisons": ["M vs O"]}
     assert report["sealed"] == {"seeds": [1000], "pairs": paper.QUICK.sealed_pairs}
     assert set(report["arms"]) == set(paper.ARMS)
     for arm in report["arms"].values():
@@ -403,8 +404,9 @@ def test_quick_mode_writes_the_json_with_exactly_the_issue_keys(quick):
     assert set(report["comparisons"]) == {"M vs A", "M vs A_s", "M vs O", "O+M vs O"}
     on_more = report["comparisons"]["M vs O"]
     alone = on_more.pop("sealed_only")  # M vs O on the sealed set and the more pairs together
-    assert on_more["pairs"] == paper.QUICK.sealed_pairs + paper.QUICK.more_pairs
-    assert alone["pairs"] == paper.QUICK.sealed_pairs and on_more["sealed_seeds"] == [1000, 1001]
+    assert on_more["pairs"] == paper.QUICK.sealed_pairs + sum(paper.QUICK.more_pairs)
+    assert alone["pairs"] == paper.QUICK.sealed_pairs
+    assert on_more["sealed_seeds"] == [1000, 1001, 1002]
     for comparison in report["comparisons"].values():
         assert set(comparison) == {"metric", "difference", "se", "ci95", "verdict",
                                    "ci95_half_width_fraction", "precise", "dof", "pairs",
@@ -522,53 +524,72 @@ def test_m_and_o_are_recorded_on_the_more_sealed_pairs_and_a_remade_run_is_check
 
     records = tmp_path / "records"
     shutil.copytree(recorded["records"], records)
-    key = {"seed": 1001, "pairs": paper.QUICK.more_pairs, "max_depth": 100.0}
-    for arm, scored in (("M", True), ("O", True), ("A", False), ("O_plus_M", False)):
-        for seed in (0, 1):
-            rows = paper_more.recorded_rows(records / arm / f"seed{seed}", key)
-            assert (rows is not None and len(rows) == paper.QUICK.more_pairs) is scored, arm
-    assert len(paper_more.recorded_rows(records / "backbone", key)) == paper.QUICK.more_pairs
-    # M:1's weights gone (a new session keeps only the records), its more pairs not scored:
-    # --runs M:1 trains it again from its recipe and checks it against its record.
-    (records / "M" / "seed1" / paper_more.MORE_FILE).unlink()
+    sets = list(zip((1001, 1002), paper.QUICK.more_pairs, strict=True))
+    for more_seed, pairs in sets:
+        key = {"seed": more_seed, "pairs": pairs, "max_depth": 100.0}
+        for arm, scored in (("M", True), ("O", True), ("A", False), ("O_plus_M", False)):
+            for seed in (0, 1):
+                rows = paper_more.recorded_rows(records / arm / f"seed{seed}", key)
+                assert (rows is not None and len(rows) == pairs) is scored, arm
+        assert len(paper_more.recorded_rows(records / "backbone", key)) == pairs
+    assert paper_more.more_file(1001) == paper_more.MORE_FILE != paper_more.more_file(1002)
+    # M:1's weights gone (a new session keeps only the records), the second set of more pairs
+    # added after it was recorded: --runs M:1 trains it again from its recipe, checks it
+    # against its record and scores that set alone, the first set's scores kept as they were.
+    first = (records / "M" / "seed1" / paper_more.MORE_FILE).read_text()
+    (records / "M" / "seed1" / paper_more.more_file(1002)).unlink()
     out = tmp_path / "out"
     assert cli.main(fresh(quick, records, out, "--runs", "M:1")) == 0
     assert (out / "runs" / "M" / "seed1" / "train").is_dir() and not (out / "runs" / "A").exists()
-    text = (records / "M" / "seed1" / paper_more.MORE_FILE).read_text()
+    assert (records / "M" / "seed1" / paper_more.MORE_FILE).read_text() == first
+    text = (records / "M" / "seed1" / paper_more.more_file(1002)).read_text()
     assert len(text.splitlines()) < 20  # one line per column, as sealed.json
     written = json.loads(text)
     assert written["remade"]["images"] == paper.QUICK.sealed_pairs
     assert written["remade"]["max_abs_difference"] < 1e-3  # the same recipe, the same seeds
     report = json.loads((out / "paper_comparisons.json").read_text())
     again, before = (r["comparisons"]["M vs O"] for r in (report, recorded["report"]))
-    assert again["pairs"] == before["pairs"] == paper.QUICK.sealed_pairs + paper.QUICK.more_pairs
+    assert again["pairs"] == before["pairs"] == \
+        paper.QUICK.sealed_pairs + sum(paper.QUICK.more_pairs)
     assert again["difference"] == pytest.approx(before["difference"], abs=1e-4)
 
 
-def test_a_comparison_on_more_sealed_pairs_merges_both_sets_or_says_not_scored():
+def test_a_comparison_on_more_sealed_pairs_merges_the_sets_or_says_not_scored():
     backbone = rows([2.0] * 4)
     arms = {arm: {"rows": [rows(values)], "training_seeds": [0], "steps": 1,
                   "wall_seconds": 1.0}
             for arm, values in (("M", [1.0, 2.0, 1.0, 2.0]), ("O", [1.5, 1.5, 1.5, 1.5]))}
-    more = {"seed": 1001, "pairs": 4, "backbone_rows": rows([4.0] * 4),
-            "arms": {"M": [rows([1.0, 1.0, 1.0, 1.0])], "O": [rows([2.0, 2.0, 2.0, 2.0])]}}
+
+    def two_sets(first, second):
+        return paper_more.joined([(1001, rows(first)), (1002, rows(second))])
+
+    more = {"sets": [{"seed": 1001, "pairs": 4}, {"seed": 1002, "pairs": 2}],
+            "backbone_rows": two_sets([4.0] * 4, [4.0] * 2),
+            "arms": {"M": [two_sets([1.0] * 4, [1.0, 1.0])],
+                     "O": [two_sets([2.0] * 4, [2.0, 2.0])]}}
     report = paper_report.comparisons_json(sealed={"seeds": [1000], "pairs": 4},
                                            backbone_rows=backbone, arms=arms, more=more)
     both = report["comparisons"]["M vs O"]
-    # Same ids in both sets, told apart: 8 images, differences -.5 +.5 -.5 +.5 then -1 x 4.
-    assert both["pairs"] == 8 and both["sealed_seeds"] == [1000, 1001]
-    assert both["difference"] == pytest.approx(-0.5)
+    # The same ids in all three sets, told apart: 10 images, differences -.5 +.5 -.5 +.5 on
+    # the sealed set, then -1 x 6.
+    assert both["pairs"] == 10 and both["sealed_seeds"] == [1000, 1001, 1002]
+    assert both["difference"] == pytest.approx(-0.6)
     assert both["sealed_only"]["difference"] == pytest.approx(0.0)
     assert both["sealed_only"]["pairs"] == 4
-    # The precision's reference is the backbone on the same 8 images: 3 m, not 2.
+    # The precision's reference is the backbone on the same 10 images: 3.2 m, not 2.
     half = 0.5 * (both["ci95"][1] - both["ci95"][0])
-    assert both["ci95_half_width_fraction"] == pytest.approx(half / 3.0)
-    assert report["sealed"]["more"] == {"seed": 1001, "pairs": 4, "comparisons": ["M vs O"]}
+    assert both["ci95_half_width_fraction"] == pytest.approx(half / 3.2)
+    assert report["sealed"]["more"] == {
+        "sets": [{"seed": 1001, "pairs": 4}, {"seed": 1002, "pairs": 2}], "pairs": 6,
+        "comparisons": ["M vs O"]}
     text = paper_report.markdown(report, {"command": "c", "machine": "m", "quick": False,
                                           "budget": None, "learning_rate": None,
                                           "seeds": {"training": 110, "validation": [100]},
                                           "backbone_weights": "0", "ship": None})
-    assert "| M vs O: " in text and "(8 pairs)" in text and "On the 4 alone: +0.000 m" in text
+    assert "| M vs O: " in text and "(10 pairs)" in text and "On the 4 alone: +0.000 m" in text
+    assert "6 more, 4 of seed 1001 and 2 of seed 1002" in text
+    # A set not scored: joined says so, whatever the others.
+    assert paper_more.joined([(1001, rows([1.0])), (1002, None)]) is None
     # O not scored on them yet: the sealed set alone, said so.
     more["arms"]["O"] = [None]
     report = paper_report.comparisons_json(sealed={"seeds": [1000], "pairs": 4},

@@ -97,12 +97,13 @@ class Sizes:
     overrides: tuple[str, ...] = ()
     learning_rates: tuple[float, ...] = ONE_STEP_LEARNING_RATES
     sweep_fraction: int = SWEEP_FRACTION
-    more_pairs: int = 0  # of seeds.SEALED_MORE_SEED (drjax.experiments.paper_more)
+    # Pairs of each seed of seeds.SEALED_MORE_SEEDS, in order (drjax.experiments.paper_more).
+    more_pairs: tuple[int, ...] = ()
 
 
 FULL = Sizes(192, 384, train_pairs=1200, validation_pairs=200, sealed_pairs=seeds.SEALED_PAIRS,
              crosscal_pairs=200, max_budget=8000, curve_points=16,
-             more_pairs=seeds.SEALED_MORE_PAIRS)
+             more_pairs=tuple(pairs for _, pairs in seeds.SEALED_MORE_SETS))
 # Seconds of CPU: a tiny U-Net on a handful of small scenes (a smoke run, never results). One
 # learning rate for O, trained at the whole budget so that it is O:0 too: each candidate
 # compiles its own fine-tuning step, the run's largest cost.
@@ -110,7 +111,7 @@ QUICK = Sizes(64, 128, train_pairs=8, validation_pairs=3, sealed_pairs=4, crossc
               max_budget=8, curve_points=4, overrides=(
                   "data.crop_size=(32, 64)", "model.features=(8, 16)", "train.batch_size=4",
                   "train.warmup_steps=2", "train.log_every=2"), learning_rates=(1e-4,),
-              sweep_fraction=1, more_pairs=3)
+              sweep_fraction=1, more_pairs=(3, 2))
 
 
 def config_hash(config) -> str:
@@ -175,10 +176,19 @@ class Paper:
         return self.data(f"sealed{tag}", seed=seeds.SEALED_TEST_SEEDS[0],
                          pairs=self.sizes.sealed_pairs, checkpoint=checkpoint)
 
-    def sealed_more(self, checkpoint: str | None = None, tag: str = "") -> str:
-        """OUT/data/sealed-more<tag>: the more sealed pairs (drjax.experiments.paper_more)."""
-        return self.data(f"sealed-more{tag}", seed=seeds.SEALED_MORE_SEED,
-                         pairs=self.sizes.more_pairs, checkpoint=checkpoint)
+    def more_sets(self) -> list[tuple[int, int]]:
+        """(seed, pairs) of each set of more sealed pairs (drjax.experiments.paper_more)."""
+        return [(int(seed), int(pairs)) for seed, pairs in
+                zip(seeds.SEALED_MORE_SEEDS, self.sizes.more_pairs, strict=False)
+                if pairs > 0]
+
+    def sealed_more(self, checkpoint: str | None = None, tag: str = "",
+                    seed: int = seeds.SEALED_MORE_SEED) -> str:
+        """OUT/data/sealed-more[<seed>]<tag>: the more sealed pairs of `seed` (the first
+        seed's folder has no seed in its name, as before there were more)."""
+        name = "sealed-more" if seed == seeds.SEALED_MORE_SEED else f"sealed-more{seed}"
+        return self.data(f"{name}{tag}", seed=seed, pairs=dict(self.more_sets())[seed],
+                         checkpoint=checkpoint)
 
     def training_data(self, checkpoint: str | None = None, tag: str = "") -> str:
         return self.data(f"train{tag}", seed=seeds.PAPER_TRAINING_SEEDS[0],
@@ -264,8 +274,8 @@ class Paper:
         return {"seed": seeds.SEALED_TEST_SEEDS[0], "pairs": self.sizes.sealed_pairs,
                 "max_depth": float(self.max_depth)}
 
-    def more_key(self) -> dict[str, Any]:
-        return {"seed": seeds.SEALED_MORE_SEED, "pairs": self.sizes.more_pairs,
+    def more_key(self, seed: int = seeds.SEALED_MORE_SEED) -> dict[str, Any]:
+        return {"seed": int(seed), "pairs": dict(self.more_sets())[seed],
                 "max_depth": float(self.max_depth)}
 
     def arm_recipe(self, arm: str, seed: int, steps: int) -> dict[str, Any] | None:
@@ -642,8 +652,8 @@ def run_paper(paper: Paper, *, publish: str | None = None) -> dict[str, Any]:
         figures = recorded_figures(paper, steps) if first is not None else {}
     ship = ship_check(paper, steps, found)
     more = None
-    if paper.sizes.more_pairs > 0:
-        more = {"seed": seeds.SEALED_MORE_SEED, "pairs": paper.sizes.more_pairs,
+    if paper.more_sets():
+        more = {"sets": [{"seed": seed, "pairs": pairs} for seed, pairs in paper.more_sets()],
                 "backbone_rows": paper_more.backbone_rows(paper),
                 "arms": {name: arm["more_rows"] for name, arm in arms.items()}}
     report = paper_report.comparisons_json(

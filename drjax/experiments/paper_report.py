@@ -197,10 +197,16 @@ def backbone_metrics(rows) -> dict[str, dict[str, float]]:
 NOT_RUN = "not run yet"
 
 
-def with_more(rows, more_rows, seed: int) -> list[dict[str, Any]]:
-    """A run's sealed rows and its rows on the more sealed pairs of `seed`, their ids told
-    apart ("<seed>/<id>")."""
-    return [*rows, *({**row, "id": f"{seed}/{row['id']}"} for row in more_rows)]
+def with_more(rows, more_rows) -> list[dict[str, Any]]:
+    """A run's sealed rows and its rows on the more sealed pairs, whose ids
+    (paper_more.joined: "<seed>/<id>") tell them apart."""
+    return [*rows, *more_rows]
+
+
+def more_seeds_text(sets: Sequence[Mapping[str, Any]]) -> str:
+    """"3400 of seed 1001 and 2000 of seed 1002": the sets of more sealed pairs."""
+    parts = [f"{int(s['pairs'])} of seed {int(s['seed'])}" for s in sets]
+    return parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
 
 
 def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[str, Any],
@@ -211,9 +217,10 @@ def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[
     arm -> its training seeds not run yet, kept as "not_run_yet" when there are any (a
     comparison of an arm without any seed is left out of "comparisons" and named there; one
     of an arm short of seeds carries "provisional": arm -> {"training_seeds", "of"}).
-    more: the more sealed pairs, {"seed", "pairs", "backbone_rows", "arms": name -> per-seed
-    rows (None where a seed is not scored on them)}: a comparison of MORE_PAIRS_COMPARISONS
-    whose arms and backbone are all scored on them is measured on both sets ("pairs",
+    more: the more sealed pairs, {"sets": [{"seed", "pairs"}], "backbone_rows", "arms": name
+    -> per-seed rows on all the sets joined (None where a seed is not scored on every set)}:
+    a comparison of MORE_PAIRS_COMPARISONS whose arms and backbone are all scored on them is
+    measured on the sealed and the more pairs together ("pairs",
     "sealed_seeds"; the sealed set alone under "sealed_only"), else on the sealed set with
     "more_pairs": "not scored yet"."""
     out_arms = {name: {"training_seeds": list(arm["training_seeds"]), "steps": int(arm["steps"]),
@@ -245,7 +252,8 @@ def comparisons_json(*, sealed: Mapping[str, Any], backbone_rows, arms: Mapping[
               "backbone": {"metrics": base},
               "arms": out_arms, "comparisons": comparisons}
     if more:
-        report["sealed"]["more"] = {"seed": int(more["seed"]), "pairs": int(more["pairs"]),
+        sets = [{"seed": int(s["seed"]), "pairs": int(s["pairs"])} for s in more["sets"]]
+        report["sealed"]["more"] = {"sets": sets, "pairs": sum(s["pairs"] for s in sets),
                                     "comparisons": [n for n in MORE_PAIRS_COMPARISONS
                                                     if n in comparisons]}
     if missing:
@@ -259,20 +267,21 @@ def _on_more_pairs(on_sealed: dict[str, Any], backbone_rows, arms: Mapping[str, 
                    y: str, more: Mapping[str, Any]) -> dict[str, Any]:
     """comparisons_json's comparison of X and Y on the sealed and the more sealed pairs
     together, or `on_sealed` marked "more_pairs": "not scored yet"."""
-    seed, by_arm = int(more["seed"]), more.get("arms", {})
+    by_arm = more.get("arms", {})
     scored = [by_arm.get(arm) for arm in (x, y)]
     if more.get("backbone_rows") is None or any(
             found is None or len(found) != len(arms[arm]["rows"]) or None in found
             for arm, found in zip((x, y), scored, strict=True)):
         return {**on_sealed, "more_pairs": "not scored yet"}
-    merged = [[with_more(rows, extra, seed) for rows, extra in
+    merged = [[with_more(rows, extra) for rows, extra in
                zip(arms[arm]["rows"], found, strict=True)]
               for arm, found in zip((x, y), scored, strict=True)]
     result = compare(*merged, x_seeds=arms[x]["training_seeds"],
                      y_seeds=arms[y]["training_seeds"])
-    reference = backbone_metrics(with_more(backbone_rows, more["backbone_rows"], seed))
+    reference = backbone_metrics(with_more(backbone_rows, more["backbone_rows"]))
     result.update(precision(result, reference["depth_error"]["mean"]))
-    result["sealed_seeds"] = [*on_sealed["sealed_seeds"], seed]
+    more_seeds = [int(s["seed"]) for s in more["sets"]]
+    result["sealed_seeds"] = [*on_sealed["sealed_seeds"], *more_seeds]
     result["sealed_only"] = {k: v for k, v in on_sealed.items() if k != "provisional"}
     if "provisional" in on_sealed:
         result["provisional"] = on_sealed["provisional"]
@@ -516,14 +525,15 @@ def _more_lines(report: Mapping[str, Any]) -> list[str]:
         if "sealed_only" in c:
             alone = c["sealed_only"]
             lines.append(
-                f"{name} is measured on the sealed pairs and {more['pairs']} more of seed "
-                f"{more['seed']} ({c['pairs']} in all): its per-image differences spread too "
-                f"widely for {alone['pairs']} (docs/PAPER_RUNS.md). On the {alone['pairs']} "
-                f"alone: {alone['difference']:+.3f} m, 95 % [{alone['ci95'][0]:+.3f}, "
-                f"{alone['ci95'][1]:+.3f}], {alone['verdict']}.")
+                f"{name} is measured on the sealed pairs and {more['pairs']} more, "
+                f"{more_seeds_text(more['sets'])} ({c['pairs']} in all): its per-image "
+                f"differences spread too widely for {alone['pairs']} (docs/PAPER_RUNS.md). "
+                f"On the {alone['pairs']} alone: {alone['difference']:+.3f} m, "
+                f"95 % [{alone['ci95'][0]:+.3f}, {alone['ci95'][1]:+.3f}], {alone['verdict']}.")
         elif c.get("more_pairs"):
-            lines.append(f"{name}'s {more['pairs']} more sealed pairs of seed {more['seed']} are "
-                         f"{c['more_pairs']}: it is measured on the sealed set alone so far.")
+            lines.append(f"{name}'s {more['pairs']} more sealed pairs "
+                         f"({more_seeds_text(more['sets'])}) are {c['more_pairs']}: it is "
+                         "measured on the sealed set alone so far.")
     return ["", *lines] if lines else []
 
 

@@ -142,9 +142,11 @@ def _arm_status(paper, arm: str, seed: int, steps: int) -> dict[str, Any]:
             entry = {"state": "recorded", "steps": steps,
                      "depth_error": _sealed_depth_error(record["rows"]),
                      "wall_seconds": float(record["run"]["wall_seconds"])}
-            if arm in paper_more.more_arms() and paper.sizes.more_pairs > 0:
-                scored = paper_more.recorded_rows(record_dir, paper.more_key())
-                entry["more_pairs"] = "scored" if scored is not None else "not scored yet"
+            if arm in paper_more.more_arms() and paper.more_sets():
+                missing = paper_more.unscored(paper, record_dir)
+                entry["more_pairs"] = "scored" if not missing else \
+                    "not scored yet" + ("" if len(missing) == len(paper.more_sets()) else
+                                        " on seed " + ", ".join(map(str, missing)))
             return entry
     return _run_state(paper.run_dir(paper.arm_run_name(arm, recipe), seed), steps)
 

@@ -8,9 +8,9 @@ of N pairs of seed S holds its first N. A seed's scenes are used for one role on
   launch script, shipped manifest, demo or comparison trains or chooses on them
   (tests/test_sealed_seeds.py checks the configs, launch scripts and manifests). The whole
   SEALED_RANGE is reserved, so that more sealed pairs come from new seeds of it, never from
-  scenes that were looked at. SEALED_MORE_SEED is the first such: more sealed pairs for the
+  scenes that were looked at. SEALED_MORE_SEEDS are such: more sealed pairs for the
   comparisons whose per-image differences spread too widely for 600 pairs
-  (drjax.experiments.paper_more).
+  (drjax.experiments.paper_more), SEALED_MORE_SEED the first of them.
 - VALIDATION_SEEDS: every choice the paper experiment makes on the way (its step budget, the
   one-step arm's learning rate).
 - PAPER_TRAINING_SEEDS: the scenes every arm of the paper experiment trains on.
@@ -24,6 +24,10 @@ SEALED_TEST_SEEDS = (1000,)
 SEALED_PAIRS = 600  # pairs of 192x384 px, all of seed 1000's first 600 scenes
 SEALED_MORE_SEED = 1001
 SEALED_MORE_PAIRS = 3400  # seed 1001's first 3400 scenes: 4000 pairs with seed 1000's
+# Each seed of more sealed pairs and how many of its first scenes: seed 1002 came when 4000
+# pairs projected M vs O at +-2.1 % (docs/PAPER_RUNS.md, "M seed 3"); 6000 pairs in all.
+SEALED_MORE_SETS = ((SEALED_MORE_SEED, SEALED_MORE_PAIRS), (1002, 2000))
+SEALED_MORE_SEEDS = tuple(seed for seed, _ in SEALED_MORE_SETS)
 
 VALIDATION_SEEDS = tuple(range(100, 110))
 BUDGET_VALIDATION_SEED = 100  # the step budget's validation curve
@@ -65,10 +69,11 @@ def _check() -> None:
     if set(VALIDATION_SEEDS) & (set(PAPER_TRAINING_SEEDS) | used) or \
             set(PAPER_TRAINING_SEEDS) & used:
         raise AssertionError("a seed has two roles")
-    if not set(SEALED_TEST_SEEDS) | {SEALED_MORE_SEED} <= set(SEALED_RANGE) or \
-            SEALED_MORE_SEED in SEALED_TEST_SEEDS:
+    if not set(SEALED_TEST_SEEDS) | set(SEALED_MORE_SEEDS) <= set(SEALED_RANGE) or \
+            set(SEALED_MORE_SEEDS) & set(SEALED_TEST_SEEDS) or \
+            len(set(SEALED_MORE_SEEDS)) != len(SEALED_MORE_SEEDS):
         raise AssertionError("a sealed test seed lies outside the sealed range, or the seed of "
-                             "more sealed pairs is one of the tables'")
+                             "more sealed pairs is one of the tables' (or given twice)")
 
 
 _check()
