@@ -179,7 +179,7 @@ class Paper:
     def more_sets(self) -> list[tuple[int, int]]:
         """(seed, pairs) of each set of more sealed pairs (drjax.experiments.paper_more)."""
         return [(int(seed), int(pairs)) for seed, pairs in
-                zip(seeds.SEALED_MORE_SEEDS, self.sizes.more_pairs, strict=False)
+                zip(seeds.SEALED_MORE_SEEDS, self.sizes.more_pairs, strict=True)
                 if pairs > 0]
 
     def sealed_more(self, checkpoint: str | None = None, tag: str = "",
